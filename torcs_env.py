@@ -15,13 +15,18 @@ car and the sensors need: ``project`` (pose -> arc length, lateral offset, tange
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import NamedTuple
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+
+import reward as eq10
 
 # ---------------------------------------------------------------------------
 # Track geometry
@@ -510,6 +515,17 @@ class Track:
         a = np.concatenate((self.left, self.right))
         b = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0)))
         self._edge_a, self._edge_e = a, b - a
+        # the same edges as complex numbers, for rays that start inside the strip: leaf j is
+        # right_j -> left_j; the edge arrays hold left twice, then right twice, so an index
+        # never needs wrapping
+        left_c = np.tile(self.left[:, 0] + 1j * self.left[:, 1], 2)
+        right_c = np.tile(self.right[:, 0] + 1j * self.right[:, 1], 2)
+        self._leaves_forward = np.stack((right_c, left_c))
+        self._leaves_backward = np.ascontiguousarray(np.stack((left_c, right_c))[:, ::-1])
+        self._edge_start_conj = np.concatenate((left_c, right_c)).conj()
+        self._edge_vec = np.concatenate((np.roll(left_c, -1) - left_c,
+                                         np.roll(right_c, -1) - right_c))
+        self._fans = {}
         margin = 0.5 * cell
         lo = np.minimum(a, b).min(axis=0) - margin - cell
         hi = np.maximum(a, b).max(axis=0) + margin + cell
@@ -534,21 +550,120 @@ class Track:
         self._grid_lo, self._grid_cell, self._grid_shape = lo, cell, (nx, ny)
         self._ray_samples = {}
 
-    def rangefinders(self, x, y, yaw, angles_deg, max_range=200.0):
+    def rangefinders(self, x, y, yaw, angles_deg, max_range=200.0, hint=None):
         """Distance (m) along each ray to its first crossing of either edge, or max_range.
 
         Rays start at (x, y) at angles ``angles_deg`` relative to ``yaw`` (degrees, + = left,
         counter-clockwise). Distances are exact ray-segment intersections with the ``left`` and
         ``right`` polylines; other cars are not seen (as in SCR). Off the track the distances
         are still geometric (SCR's -1 off the track is the environment's business).
+        ``hint``: as for ``locate``; it makes the call cheaper.
         """
         x, y, yaw = float(x), float(y), float(yaw)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
             raise ValueError(f"rangefinders: pose must be finite, got ({x}, {y}, {yaw})")
-        angles = yaw + np.radians(np.asarray(angles_deg, dtype=float))
-        if angles.ndim != 1:
-            raise ValueError(f"rangefinders: angles_deg must be 1-D, got shape {angles.shape}")
-        dx, dy = np.cos(angles), np.sin(angles)
+        rel, unit, rel_lo, rel_hi = fan = self._fan(angles_deg)
+        i, _, offset, heading = self.locate(x, y, hint)
+        if abs(offset) < 0.5 * self.width and len(rel):
+            out = self._rays_through_pieces(i, complex(x, y), yaw, heading, *fan)
+            if out is not None:
+                return np.minimum(out, max_range)
+        return self._rays_through_grid(x, y, yaw + rel, max_range)
+
+    def _fan(self, angles_deg):
+        """(angles in rad, their unit vectors as complex numbers, min, max) of a fan, cached."""
+        key = angles_deg.tobytes() if isinstance(angles_deg, np.ndarray) else tuple(angles_deg)
+        fan = self._fans.get(key)
+        if fan is None:
+            rel = np.radians(np.asarray(angles_deg, dtype=float))
+            if rel.ndim != 1 or not np.all(np.isfinite(rel)):
+                raise ValueError(f"rangefinders: angles_deg must be a 1-D array of finite "
+                                 f"numbers, got {angles_deg!r}")
+            if len(self._fans) > 32:
+                self._fans.clear()
+            fan = self._fans[key] = (rel, np.exp(1j * rel), rel.min(initial=0.0),
+                                     rel.max(initial=0.0))
+        return fan
+
+    def _rays_through_pieces(self, i, p, yaw, heading, rel, unit, rel_lo, rel_hi):
+        """Exit distances of rays from a point p inside piece i of the strip, or None.
+
+        The strip between the edges is a chain of convex pieces, separated by the "leaves"
+        (the segments right_j -> left_j). A straight ray crosses each leaf at most once, so it
+        runs forward (or backward) through consecutive pieces and leaves the strip through an
+        edge of the last one it enters. See ``_exit_along``. Anything odd (a ray that does not
+        cross the edge it should) returns None, and the caller falls back to the grid, which is
+        exact everywhere.
+        """
+        d = unit * complex(math.cos(yaw), math.sin(yaw))
+        phi = math.remainder(yaw - heading, 2.0 * math.pi)
+        theta = rel + phi
+        if rel_lo + phi < -math.pi or rel_hi + phi >= math.pi:
+            theta = _wrap(theta)
+        dist, ok, crossed = self._exit_along(i, p, d, theta, heading, forward=True)
+        if ok is True:
+            return dist
+        # a ray that meets neither leaf i+1 nor the edge it was given leaves piece i backward
+        back = np.flatnonzero(~ok)
+        if crossed[back].any():
+            return None
+        dist_b, ok_b, _ = self._exit_along(i, p, d[back], _wrap(theta[back] + np.pi),
+                                           heading + np.pi, forward=False)
+        if ok_b is not True:
+            return None
+        dist[back] = dist_b
+        return dist
+
+    def _exit_along(self, i, p, d, theta, ref, forward):
+        """Where rays from p in piece i, running forward (or backward), leave the strip.
+
+        Seen from p, with angles measured from ``ref`` (the tangent, reversed for backward),
+        a ray at angle theta crosses leaves i+1 .. i+m exactly when theta lies in every one of
+        their angular intervals [angle to the right end, angle to the left end]. The running
+        intersection of those intervals is a corridor [lo_m, hi_m] that only shrinks, so one
+        binary search per bound gives m for every ray, and the bound that fails says which
+        edge of piece i+m the ray leaves through. Returns (distance, valid, m) per ray, valid
+        being True when every ray is.
+        """
+        n = len(self.s)
+        rot = complex(math.cos(ref), -math.sin(ref))
+        width = 128  # enough for a single pass almost everywhere on Aalborg
+        while True:
+            width = min(width, n)
+            if forward:  # rows: right ends, left ends of leaves i+1, i+2, ...
+                z = self._leaves_forward[:, i + 1:i + 1 + width] - p
+            else:        # looking backward the left edge is on the right: leaves i, i-1, ...
+                z = self._leaves_backward[:, n - 1 - i:n - 1 - i + width] - p
+            z *= rot
+            angles = np.arctan2(z.imag, z.real)
+            lo = np.maximum.accumulate(angles[0])
+            hi = np.minimum.accumulate(angles[1])
+            if lo[-1] > hi[-1] or width == n:  # the corridor closes inside the window
+                break
+            width *= 4
+        fails_right = lo.searchsorted(theta, side="right")
+        fails_left = width - hi[::-1].searchsorted(theta, side="left")
+        base = i if forward else i + n
+        sign = 1 if forward else -1
+        # leave through the right edge (forward) when the right bound failed first
+        right_first = 2 * n if forward else 0  # the right bound is the right edge forward
+        idx = np.where(fails_right < fails_left, sign * fails_right + (base + right_first),
+                       sign * fails_left + (base + 2 * n - right_first))
+        w = self._edge_start_conj[idx] - p.conjugate()
+        e = self._edge_vec[idx]
+        den = (d.conjugate() * e).imag
+        crossed = np.minimum(fails_right, fails_left)
+        if not den.all():  # parallel to the edge it should cross: leave it to the grid
+            return den, np.zeros(len(den), bool), crossed
+        r = (w * e).imag / den
+        u = (w * d).imag / den - 0.5
+        if r.min() >= -1e-9 and np.abs(u).max() <= 0.5 + 1e-9:
+            return r, True, crossed
+        return r, (r >= -1e-9) & (np.abs(u) <= 0.5 + 1e-9), crossed
+
+    def _rays_through_grid(self, x, y, rays, max_range):
+        """Exact ray distances from anywhere, testing only the segments near each ray."""
+        dx, dy = np.cos(rays), np.sin(rays)
         samples = self._ray_samples.get(max_range)
         if samples is None:
             h = self._grid_cell
@@ -568,7 +683,7 @@ class Track:
         cells = cells[ray, col]
         count = self._grid_count[cells]
         total = int(count.sum())
-        out = np.full(len(angles), float(max_range))
+        out = np.full(len(rays), float(max_range))
         if total == 0:
             return out
         ends = np.cumsum(count)
@@ -605,3 +720,652 @@ def _ray_hits(x, y, dx, dy, a, e, max_range):
     r = (wx * e[:, 1] - wy * e[:, 0]) / den
     u = (wx * dy - wy * dx) / den
     return np.where((r >= 0.0) & (r <= max_range) & (u >= 0.0) & (u <= 1.0), r, max_range)
+
+
+# ---------------------------------------------------------------------------
+# Car: kinematic bicycle with a grip limit
+# ---------------------------------------------------------------------------
+# Parameters of TORCS 1.3.7's car1-trb1 (../shared/torcs-tracks/car1-trb1.xml, the car the SCR
+# server drives), with the file's section named beside each.
+CAR_LENGTH, CAR_WIDTH = 4.52, 1.94          # Car: body length, width (m)
+MASS = 1150.0                               # Car: mass (kg), fuel included
+CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
+WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
+STEER_LOCK = math.radians(21.0)             # Steer: steer lock
+TYRE_MU = 1.6                               # Wheels: mu
+# Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
+WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
+WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
+WHEEL_Y_FRONT, WHEEL_Y_REAR = 0.84, 0.80    # Wheels: ypos (half tracks, m)
+# Drivetrain: RWD, so the driven axle carries the static rear share of the weight, 1.22/2.64.
+REAR_LOAD_SHARE = CG_TO_FRONT / WHEELBASE
+TORQUE_RPM = (0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0, 8000.0, 9000.0,
+              10000.0)                      # Engine: data points
+TORQUE_NM = (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0, 415.0, 360.0)
+REV_LIMIT, REV_MAX, IDLE_RPM = 9152.0, 10000.0, 900.0     # Engine: revs limiter, maxi, tickover
+GEAR_RATIO = (0.0, 3.0, 1.9, 1.4, 1.1, 0.9, 0.77)         # Gearbox: 1st-6th (index = gear)
+FINAL_DRIVE = 4.5                           # Rear Differential: ratio
+EFFICIENCY = 0.95 * 0.9625                  # Gearbox (about 0.95) times differential efficiency
+# Automatic gearbox by speed, the reference client's rule: up at 50, 80, 110, 140, 170 km/h.
+# Down 10 km/h lower, so that the box does not hunt at a threshold.  Index = current gear.
+UPSHIFT_MS = tuple(v / 3.6 for v in (0, 50, 80, 110, 140, 170, math.inf))
+DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
+# Below this engine speed the clutch slips in first gear, so a standing start has torque
+# (the engine is held at IDLE + accel * (LAUNCH_RPM - IDLE)), as a driver slips the clutch.
+LAUNCH_RPM = 4000.0
+# Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
+# the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
+# about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS).
+BRAKE_DECEL = 43.0
+ENGINE_BRAKE_NM = 50.0                      # engine drag torque at REV_MAX with the pedal up
+# Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A from the body
+# (Cx 0.35, A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at
+# 14 deg); downforce from the body's lift coefficients 0.69 + 0.70 times TORCS's ground-effect
+# factor at the static ride heights (about 1.41) plus 4 x 1.23 area sin(angle) from the wings.
+DRAG_PER_MASS = (0.645 * 0.35 * 1.92 + 1.23 * (0.25 * math.sin(math.radians(6))
+                                               + 0.7 * math.sin(math.radians(14)))) / MASS
+DOWNFORCE_PER_MASS = ((0.69 + 0.70) * 1.41 + 4 * 1.23 * (0.25 * math.sin(math.radians(6))
+                                                         + 0.7 * math.sin(math.radians(14)))) / MASS
+G = 9.81
+ROLLING_RESISTANCE = 0.015                  # tarmac: rolling drag as a fraction of weight
+OFF_TRACK_GRIP, OFF_TRACK_ROLLING = 0.6, 0.12    # grass/sand past the edges (|trackPos| > 1)
+# How much faster than its velocity a sliding car may yaw (rad/s): enough to spin a car that is
+# driven past the limit at full lock, small against the yaw rates of ordinary cornering.
+SLIDE_YAW_RATE = 1.0
+# Surface speed of the driven wheels over the ground per m/s^2 of drive the tyres cannot pass
+# on (wheelspin at launch); it raises rpm and the rear wheelSpinVel readings.
+WHEELSPIN_S = 0.5
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+
+def _interp_scalar(x, xs, ys):
+    """np.interp for one float (clamped at the ends), without numpy's per-call cost."""
+    i = bisect.bisect_right(xs, x)
+    if 0 < i < len(xs):
+        x0, y0 = xs[i - 1], ys[i - 1]
+        return y0 + (x - x0) * (ys[i] - y0) / (xs[i] - x0)
+    return ys[0] if i <= 0 else ys[-1]
+
+
+class _Namespace:
+    def __init__(self, **fns):
+        self.__dict__.update(fns)
+
+
+# The physics below is written once, against `xp`.  SCALAR_XP runs it on Python floats, about
+# 20x cheaper than numpy for one car (numpy costs ~1 us per operation on size-1 arrays);
+# NUMPY_XP runs the same code on arrays with one entry per car, as compete mode needs.
+SCALAR_XP = _Namespace(
+    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
+    minimum=lambda a, b: a if a < b else b,      # the builtins min/max cost 3x more
+    maximum=lambda a, b: a if a > b else b,
+    clip=lambda x, lo, hi: lo if x < lo else (hi if x > hi else x),
+    take=lambda table, i: table[i],
+    interp=_interp_scalar,
+    first_gear=lambda like: 1,
+)
+NUMPY_XP = _Namespace(
+    sin=np.sin, cos=np.cos, tan=np.tan, sqrt=np.sqrt, atan2=np.arctan2,
+    minimum=np.minimum, maximum=np.maximum, clip=np.clip,
+    take=lambda table, i: np.asarray(table)[i],
+    interp=np.interp,
+    first_gear=lambda like: np.ones(np.shape(like), dtype=np.int64),
+)
+
+
+class CarState:
+    """Dynamic state of one car (floats) or of many (numpy arrays, one entry per car).
+
+    The reference point is the REAR AXLE's centre: (x, y) is its position, (vx, vy) its world
+    velocity.  yaw is the heading (rad, counter-clockwise from +x), yaw_rate its rate.  The CG is
+    CG_TO_REAR ahead of it.  a_tyre and a_limit are the last substep's tyre acceleration and grip
+    limit (m/s^2); wheelspin is the drive the rear tyres could not pass on (m/s^2).
+    """
+    __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear", "rpm", "wheelspin",
+                 "a_tyre", "a_limit")
+
+    def __init__(self, xp, x_cg, y_cg, yaw):
+        """Cars at rest with their CG at (x_cg, y_cg), heading yaw."""
+        cos_yaw, sin_yaw = xp.cos(yaw), xp.sin(yaw)
+        zero = yaw * 0.0                   # a float or an array, like the arguments
+        self.x, self.y, self.yaw = x_cg - CG_TO_REAR * cos_yaw, y_cg - CG_TO_REAR * sin_yaw, yaw
+        self.vx = self.vy = self.yaw_rate = self.wheelspin = self.a_tyre = zero
+        self.a_limit = zero + TYRE_MU * G
+        self.rpm = zero + IDLE_RPM
+        self.gear = xp.first_gear(yaw)
+
+
+# Constants folded for the substep below.
+_RATIO_TOTAL = tuple(r * FINAL_DRIVE for r in GEAR_RATIO)           # engine turns per wheel turn
+_RPM_PER_MS = RAD_S_TO_RPM / WHEEL_RADIUS_REAR                     # rpm per m/s per unit ratio
+_ACCEL_PER_NM = EFFICIENCY / (WHEEL_RADIUS_REAR * MASS)            # m/s^2 per N m at the wheels
+_ENGINE_BRAKE_PER_RPM = ENGINE_BRAKE_NM / REV_MAX * _ACCEL_PER_NM
+
+
+def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=1,
+                tyre_log=None):
+    """Advance `car` (a CarState) by n_substeps steps of dt s: kinematic bicycle + friction circle.
+
+    Controls are held over the substeps: tan_steer = tan(steer * STEER_LOCK) (steer in [-1, 1],
+    +1 = full left lock); accel and brake in [0, 1]; grip multiplies the tyre mu (1 on tarmac),
+    rolling is the surface's rolling drag as a fraction of the weight.  Returns the largest
+    a_tyre / a_limit of the substeps (1 = at the limit, sliding); if tyre_log is a list, each
+    substep appends its (a_tyre, a_limit) to it.  Each substep:
+
+    1. Drag slows the body along its velocity (aero, not through the tyres).
+    2. The engine (torque curve x throttle, gear, final drive) drives the rear wheels, at most
+       what the rear axle's share of the grip can carry (the rest spins the wheels); brake,
+       rolling drag and engine braking resist without ever reversing the car.  Brake and
+       throttle combine, as in TORCS: both torques act, and a firm brake (up to 43 m/s^2) wins.
+    3. The kinematic bicycle (reference point: the rear axle, which moves along the heading
+       while the heading turns at u tan(delta) / L) says where the velocity should be after dt.
+       The tyres must supply the acceleration that takes it there.  If that exceeds the
+       friction circle |a| <= mu (g + downforce / m), they give the limit in the same direction
+       (a sliding contact): the velocity then lags the heading and the car drifts (speedY != 0).
+    4. While sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE more
+       toward where the steering points: an over-driven car spins, a mildly sliding one recovers
+       when the driver unwinds the steering.
+    """
+    # Locals, not attributes, inside the loop: this is the simulator's hot path.
+    sqrt, cos, sin, atan2 = xp.sqrt, xp.cos, xp.sin, xp.atan2
+    minimum, maximum, clip, take, interp = xp.minimum, xp.maximum, xp.clip, xp.take, xp.interp
+    x, y, yaw, vx, vy, gear, wheelspin = car.x, car.y, car.yaw, car.vx, car.vy, car.gear, car.wheelspin
+    inv_dt = 1.0 / dt
+    drive_cmd = accel * _ACCEL_PER_NM
+    rpm_launch = IDLE_RPM + accel * (LAUNCH_RPM - IDLE_RPM)
+    resist_fixed = (brake * BRAKE_DECEL + rolling * G) * dt
+    engine_brake = (1.0 - accel) * _ENGINE_BRAKE_PER_RPM * dt
+    mu_g, mu_down = grip * (TYRE_MU * G), grip * (TYRE_MU * DOWNFORCE_PER_MASS)
+    yaw_rate_per_u = tan_steer * (1.0 / WHEELBASE)
+    grip_use = 0.0 * accel
+    for _ in range(n_substeps):
+        # 1. drag
+        k = 1.0 - DRAG_PER_MASS * dt * sqrt(vx * vx + vy * vy)
+        vx, vy = vx * k, vy * k
+        u = vx * cos(yaw) + vy * sin(yaw)                 # speed along the heading
+        # 2. gearbox, engine (the clutch slips in first gear), driven-axle traction, resistances
+        gear = gear + (u > take(UPSHIFT_MS, gear)) - (u < take(DOWNSHIFT_MS, gear))
+        ratio = take(_RATIO_TOTAL, gear)
+        rpm = (u + WHEELSPIN_S * wheelspin) * ratio * _RPM_PER_MS
+        rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * (rpm_launch - IDLE_RPM)), REV_MAX)
+        a_drive = drive_cmd * interp(rpm, TORQUE_RPM, TORQUE_NM) * (rpm < REV_LIMIT) * ratio
+        a_limit = mu_g + mu_down * u * u
+        wheelspin = maximum(a_drive - a_limit * REAR_LOAD_SHARE, 0.0)
+        u_free = u + (a_drive - wheelspin) * dt
+        resist = resist_fixed + engine_brake * rpm * ratio
+        u_target = u_free - clip(u_free, -resist, resist)
+        # 3. kinematic bicycle, then the friction circle on what the tyres must give
+        yaw_rate_kin = u_target * yaw_rate_per_u
+        yaw_kin = yaw + yaw_rate_kin * dt
+        ax = (u_target * cos(yaw_kin) - vx) * inv_dt
+        ay = (u_target * sin(yaw_kin) - vy) * inv_dt
+        a_request = sqrt(ax * ax + ay * ay)
+        scale = minimum(1.0, a_limit / (a_request + 1e-12))
+        vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
+        # 4. yaw: kinematic while the tyres hold; a bounded extra over the velocity's turn if not
+        turn = atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) * inv_dt
+        sliding_yaw_rate = turn + clip(yaw_rate_kin - turn, -SLIDE_YAW_RATE, SLIDE_YAW_RATE)
+        yaw_rate = yaw_rate_kin + (scale < 1.0) * (sliding_yaw_rate - yaw_rate_kin)
+        vx, vy = vx_new, vy_new
+        x, y, yaw = x + vx * dt, y + vy * dt, yaw + yaw_rate * dt
+        a_tyre = a_request * scale
+        grip_use = maximum(grip_use, a_tyre / a_limit)
+        if tyre_log is not None:
+            tyre_log.append((a_tyre, a_limit))
+    car.x, car.y, car.yaw, car.vx, car.vy, car.yaw_rate = x, y, yaw, vx, vy, yaw_rate
+    car.gear, car.rpm, car.wheelspin, car.a_tyre, car.a_limit = gear, rpm, wheelspin, a_tyre, a_limit
+    return grip_use
+
+
+def car_readings(xp, car, steer):
+    """SCR-style readings of the car itself, in SI units, at the CG and in the car's frame.
+
+    Returns (x_cg, y_cg, speed_x, speed_y, wheel_spin, rpm): speed_x along the heading and
+    speed_y to the left (m/s); wheel_spin the 4 wheels' spin (rad/s) in TORCS's order front
+    right, front left, rear right, rear left, each from that wheel's own rolling speed (a turn
+    spins the outer wheels faster), the rear ones plus wheelspin.
+    """
+    cos_yaw, sin_yaw = xp.cos(car.yaw), xp.sin(car.yaw)
+    u = car.vx * cos_yaw + car.vy * sin_yaw
+    w = -car.vx * sin_yaw + car.vy * cos_yaw              # rear axle's lateral (slip) velocity
+    r = car.yaw_rate
+    delta = steer * STEER_LOCK
+    cos_d, sin_d = xp.cos(delta), xp.sin(delta)
+    w_front = (w + r * WHEELBASE) * sin_d
+    rear_slip = WHEELSPIN_S * car.wheelspin
+    wheel_spin = ((((u + r * WHEEL_Y_FRONT) * cos_d + w_front) / WHEEL_RADIUS_FRONT),
+                  (((u - r * WHEEL_Y_FRONT) * cos_d + w_front) / WHEEL_RADIUS_FRONT),
+                  ((u + r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR),
+                  ((u - r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR))
+    return (car.x + CG_TO_REAR * cos_yaw, car.y + CG_TO_REAR * sin_yaw,
+            u, w + r * CG_TO_REAR, wheel_spin, car.rpm)
+
+
+# ---------------------------------------------------------------------------
+# Sensors
+# ---------------------------------------------------------------------------
+# Rangefinder fans, degrees from the car's heading, positive to the left (counter-clockwise,
+# the sense of steering +1 and of trackPos +1).
+REFERENCE_ANGLES = (-45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
+                    0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0)    # the reference client's
+SCR_ANGLES = tuple(float(a) for a in range(-90, 91, 10))               # the SCR server default
+N_RANGEFINDERS = 19
+RANGE_MAX = 200.0                          # m, SCR's rangefinder range
+OPPONENT_SECTORS = 36                      # SCR opponents sensor: 10-degree sectors
+OPPONENT_NONE = 200.0                      # m, its reading for an empty sector
+MS_TO_KMH = 3.6
+
+
+def rangefinder_fan(spec):
+    """'reference', 'scr' or a sequence of 19 angles (degrees) -> float64 array of 19 angles."""
+    if isinstance(spec, str):
+        fans = {"reference": REFERENCE_ANGLES, "scr": SCR_ANGLES}
+        if spec not in fans:
+            raise ValueError(f"rangefinder_angles: expected 'reference', 'scr' or 19 angles in "
+                             f"degrees, got {spec!r}")
+        return np.array(fans[spec])
+    try:
+        angles = np.asarray(spec, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"rangefinder_angles: not a sequence of numbers: {spec!r}") from None
+    if angles.shape != (N_RANGEFINDERS,):
+        raise ValueError(f"rangefinder_angles: need {N_RANGEFINDERS} angles (the 29-value "
+                         f"observation has 19 rangefinders), got shape {angles.shape}")
+    if not np.all(np.isfinite(angles)) or np.any(np.abs(angles) > 180.0):
+        raise ValueError(f"rangefinder_angles: angles must be finite degrees in [-180, 180], "
+                         f"got {angles.tolist()}")
+    return angles
+
+
+def wrap_pi(a):
+    """An angle in radians, wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# The reference's scaling of each of the 29 values (angle / pi, track / 200, trackPos as is,
+# speeds / 300, wheelSpinVel / 100, rpm / 10000).
+OBS_SCALE = np.array([1 / math.pi] + [1 / RANGE_MAX] * N_RANGEFINDERS + [1.0]
+                     + [1 / 300.0] * 3 + [1 / 100.0] * 4 + [1 / 10000.0])
+
+
+def scaled_observation(angle, track, track_pos, speed_x, speed_y, speed_z, wheel_spin, rpm):
+    """The reference's 29-vector (float32) from raw SCR readings (rad, m, km/h, rad/s, rpm)."""
+    raw = np.empty(29)
+    raw[0] = angle
+    raw[1:20] = track
+    raw[20:29] = (track_pos, speed_x, speed_y, speed_z, *wheel_spin, rpm)
+    return (raw * OBS_SCALE).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------
+# The environment
+# ---------------------------------------------------------------------------
+END_REASONS = ("off_track", "backwards", "no_progress", "max_steps", "max_laps")
+
+
+@functools.lru_cache(maxsize=1)
+def _aalborg():
+    """Aalborg, built once per process and shared by every environment (it is read-only)."""
+    return Track.aalborg()
+
+
+class TorcsEnv(gym.Env):
+    """TORCS-like racing on a real TORCS track (paper §3.3, §4.2), as a gymnasium environment.
+
+    One car1-trb1 (kinematic bicycle with a friction-circle grip limit, see ``car_advance``)
+    drives alone ("train" mode).  Each action is held for ``control_dt`` seconds (0.2 s, the
+    rate of the TORCS build the reference implementation used), simulated in substeps of at
+    most ``physics_dt`` (0.02 s).
+
+    ## Action space
+    ``Box(low=[-1, 0, 0], high=[1, 1, 1], float32)``, the reference's order:
+
+    | index | action | range | meaning |
+    |---|---|---|---|
+    | 0 | steer | [-1, 1] | -1 full right, +1 full left lock (21 degrees) |
+    | 1 | accel | [0, 1] | throttle |
+    | 2 | brake | [0, 1] | brake pedal; brake and throttle combine (both torques act), so a firm brake wins |
+
+    Out-of-range values are clipped, as the reference did; a NaN or infinite component, or an
+    action that is not 3 numbers, raises ValueError.  Gears shift automatically by speed.
+
+    ## Observation space
+    ``Box(29,) float32``, the reference's 29 values, each scaled as it did:
+
+    | index | reading | raw unit | scaled |
+    |---|---|---|---|
+    | 0 | angle: track tangent minus car heading | rad, [-pi, pi] | / pi |
+    | 1-19 | track: 19 rangefinders to the track edges | m, max 200; -1 all off the track | / 200 |
+    | 20 | trackPos: 0 on the axis, +1 left edge, -1 right edge | - | as is |
+    | 21-23 | speedX, speedY, speedZ at the CG, car frame (Z = 0, flat track) | km/h | / 300 |
+    | 24-27 | wheelSpinVel, front right, front left, rear right, rear left | rad/s | / 100 |
+    | 28 | rpm | rpm | / 10000 |
+
+    Rangefinder angles (degrees from the heading, positive left): "reference" (default, the
+    reference client's -45 ... 45), "scr" (-90 to 90 by 10) or any 19 angles.
+
+    ## Reward
+    Eq. 10 from ``reward.py`` with Vx = speedX in m/s (``reward_kwargs`` sets alpha, beta,
+    gamma, literal_sin).  ``info["reward_terms"]`` holds each of its terms.
+
+    ## Episode end
+    terminated (a true end, no bootstrapping): ``off_track`` (|trackPos| > 1), ``backwards``
+    (cos(angle) < 0), ``no_progress`` (mean speed along the track under ``no_progress_kmh`` over
+    the last ``no_progress_window_s`` seconds).  truncated (a time limit): ``max_steps`` (60000,
+    the paper's), ``max_laps``.  ``info["end_reason"]`` names it.
+
+    ## Starting state
+    On the start line (s = 0), on the axis, at rest, heading along the track, first gear.  The
+    start is deterministic; ``reset(seed=...)`` seeds ``np_random`` for API completeness.
+
+    ## Info
+    Raw SCR readings in physical units (angle, track, trackPos, speedX/Y/Z in km/h,
+    wheelSpinVel, rpm, gear, distRaced, distFromStart, lap (completed laps), curLapTime,
+    lastLapTime, racePos, opponents (36 sectors, m), damage), ``pose`` (x, y, yaw of the CG),
+    ``reward_terms``, ``lap_times``, ``grip_use`` (the largest tyre acceleration / grip limit of
+    the step's substeps, 1 = sliding) and, at the end, ``end_reason``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
+
+    def __init__(self, track=None, mode="train", *, control_dt=0.2, physics_dt=0.02,
+                 max_steps=60000, max_laps=None, rangefinder_angles="reference",
+                 reward_kwargs=None, no_progress_window_s=10.0, no_progress_kmh=5.0,
+                 render_mode=None, render_view="track", render_size=600):
+        if mode == "compete":
+            raise NotImplementedError("compete mode (9 computer-driven cars) is not written yet")
+        if mode != "train":
+            raise ValueError(f"mode must be 'train' or 'compete', got {mode!r}")
+        self.track = self._load_track(track)
+        self.mode = mode
+        for name, v in (("control_dt", control_dt), ("physics_dt", physics_dt),
+                        ("no_progress_window_s", no_progress_window_s)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {v!r}")
+        if physics_dt > 0.02 + 1e-12:
+            raise ValueError(f"physics_dt must be at most 0.02 s, got {physics_dt!r}")
+        if not (isinstance(no_progress_kmh, (int, float)) and no_progress_kmh >= 0):
+            raise ValueError(f"no_progress_kmh must be a non-negative number, got "
+                             f"{no_progress_kmh!r}")
+        if not (isinstance(max_steps, (int, np.integer)) and max_steps > 0):
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        if max_laps is not None and not (isinstance(max_laps, (int, np.integer)) and max_laps > 0):
+            raise ValueError(f"max_laps must be None or a positive integer, got {max_laps!r}")
+        self.control_dt = float(control_dt)
+        # Equal substeps fill the action; physics_dt itself when it divides control_dt, so that
+        # the physics is the same whatever control_dt is (0.2 s = 10 x 0.02 s).
+        ratio = self.control_dt / physics_dt
+        self._n_sub = round(ratio) if abs(ratio - round(ratio)) < 1e-9 else math.ceil(ratio)
+        self._n_sub = max(1, self._n_sub)
+        self.physics_dt = (float(physics_dt) if self._n_sub == round(ratio)
+                           else self.control_dt / self._n_sub)
+        self.max_steps, self.max_laps = int(max_steps), max_laps
+        self.angles_deg = rangefinder_fan(rangefinder_angles)
+        self.reward_kwargs = dict(reward_kwargs or {})
+        try:
+            eq10.reward_terms(1.0, 0.1, 0.1, **self.reward_kwargs)
+        except TypeError as e:
+            raise ValueError(f"reward_kwargs: {e}") from None
+        self._window = max(1, round(no_progress_window_s / self.control_dt))
+        self._min_progress_m = no_progress_kmh / MS_TO_KMH * self._window * self.control_dt
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got "
+                             f"{render_mode!r}")
+        if render_view not in ("track", "car"):
+            raise ValueError(f"render_view must be 'track' or 'car', got {render_view!r}")
+        self.render_mode, self.render_view, self.render_size = render_mode, render_view, int(render_size)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
+
+        self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
+                                       np.array([1, 1, 1], np.float32), dtype=np.float32)
+        inf = np.inf
+        low = np.array([-1] + [-1 / RANGE_MAX] * 19 + [-inf] * 8 + [0], np.float32)
+        high = np.array([1] + [1] * 19 + [inf] * 8 + [1], np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._half_width = self.track.width / 2.0
+        self._car = None
+        self._renderer = None
+
+    @staticmethod
+    def _load_track(track):
+        if track is None:
+            return _aalborg()
+        if isinstance(track, Track):
+            return track
+        if isinstance(track, (str, bytes)) or hasattr(track, "__fspath__"):
+            return Track.from_torcs_xml(track)
+        raise ValueError(f"track must be None (Aalborg), a Track or a TORCS XML path, got "
+                         f"{type(track).__name__}")
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"reset: no options are supported, got {options!r}")
+        x0, y0, heading0 = self.track.point_at(0.0, 0.0)
+        self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
+        self._time = 0.0
+        self._steps = 0
+        self._dist_raced = 0.0
+        self._s = None
+        self._piece = None          # the track piece the car was on, to start the next search
+        self._laps = 0
+        self._lap_start = 0.0
+        self._lap_times = []
+        self._progress = [0.0] * (self._window + 1)     # distRaced ring over the window
+        self._on_track = True
+        self._end_reason = None
+        obs, info = self._observe(0.0, 0.0)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        if self._car is None:
+            raise RuntimeError("call reset() before step()")
+        steer, accel, brake = self._checked_action(action)
+        # the surface under the car is read once per action, from the last observation
+        grip, rolling = ((1.0, ROLLING_RESISTANCE) if self._on_track
+                         else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING))
+        grip_use = car_advance(SCALAR_XP, self._car, math.tan(steer * STEER_LOCK), accel, brake,
+                               grip, rolling, self.physics_dt, self._n_sub)
+        self._time += self.control_dt
+        self._steps += 1
+        obs, info = self._observe(steer, grip_use)
+        r = float(sum(info["reward_terms"].values()))     # eq. 10's terms, summed (reward.py)
+        terminated, truncated = self._episode_end(info)
+        if self.render_mode == "human":
+            self.render()
+        return obs, r, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode="
+                            "'rgb_array' or 'human' to TorcsEnv")
+            return None
+        if self._renderer is None:
+            self._renderer = TopDownRenderer(self.track, self.render_size, self.render_view)
+        frame = self._renderer.draw(self._last_pose, self._last_rays)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._renderer.show(frame)
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- the parts of a step ---------------------------------------------------------------
+    @staticmethod
+    def _checked_action(action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (3,):
+            raise ValueError(f"action must be 3 numbers [steer, accel, brake], got shape "
+                             f"{a.shape}")
+        steer, accel, brake = a.tolist()
+        for name, v in (("steer", steer), ("accel", accel), ("brake", brake)):
+            if not math.isfinite(v):
+                raise ValueError(f"action component {name} is {v}; it must be finite")
+        return (-1.0 if steer < -1.0 else (1.0 if steer > 1.0 else steer),
+                0.0 if accel < 0.0 else (1.0 if accel > 1.0 else accel),
+                0.0 if brake < 0.0 else (1.0 if brake > 1.0 else brake))
+
+    def _observe(self, steer, grip_use):
+        car = self._car
+        x, y, speed_x, speed_y, wheel_spin, rpm = car_readings(SCALAR_XP, car, steer)
+        yaw = wrap_pi(car.yaw)
+        self._piece, s, offset, heading = self.track.locate(x, y, hint=self._piece)
+        track_pos = offset / self._half_width
+        angle = wrap_pi(heading - yaw)
+        self._on_track = abs(track_pos) <= 1.0
+        if self._on_track:
+            ranges = self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX,
+                                             hint=self._piece)
+        else:
+            ranges = np.full(N_RANGEFINDERS, -1.0)           # SCR's reading off the track
+        self._advance_progress(s)
+        self._last_pose, self._last_rays = (x, y, yaw), (ranges, self.angles_deg)
+        kmh_x, kmh_y = speed_x * MS_TO_KMH, speed_y * MS_TO_KMH
+        terms = eq10.reward_terms(speed_x, angle, track_pos, **self.reward_kwargs)
+        obs = scaled_observation(angle, ranges, track_pos, kmh_x, kmh_y, 0.0, wheel_spin, rpm)
+        wheel_spin = np.array(wheel_spin)
+        info = {
+            "angle": angle, "track": ranges, "trackPos": track_pos,
+            "speedX": kmh_x, "speedY": kmh_y, "speedZ": 0.0,
+            "wheelSpinVel": wheel_spin, "rpm": rpm, "gear": car.gear,
+            "distRaced": self._dist_raced, "distFromStart": s, "lap": self._laps,
+            "curLapTime": self._time - self._lap_start,
+            "lastLapTime": self._lap_times[-1] if self._lap_times else 0.0,
+            "lap_times": list(self._lap_times),
+            "racePos": 1, "opponents": np.full(OPPONENT_SECTORS, OPPONENT_NONE), "damage": 0.0,
+            "pose": self._last_pose,
+            "reward_terms": {k: float(v) for k, v in terms.items()},
+            "grip_use": grip_use,
+        }
+        return obs, info
+
+    def _advance_progress(self, s):
+        """distRaced (signed progress along the axis), laps and lap times from the new s."""
+        length = self.track.length
+        if self._s is not None:
+            ds = (s - self._s + 0.5 * length) % length - 0.5 * length
+            before = self._dist_raced
+            self._dist_raced = before + ds
+            if self._dist_raced >= (self._laps + 1) * length:   # crossed the start line
+                line = (self._laps + 1) * length
+                t_cross = self._time - self.control_dt * (self._dist_raced - line) / ds
+                self._lap_times.append(t_cross - self._lap_start)
+                self._lap_start = t_cross
+                self._laps += 1
+        self._s = s
+        self._progress[self._steps % len(self._progress)] = self._dist_raced
+
+    def _episode_end(self, info):
+        terminated = truncated = False
+        reason = None
+        if abs(info["trackPos"]) > 1.0:
+            reason = "off_track"
+        elif math.cos(info["angle"]) < 0.0:
+            reason = "backwards"
+        elif (self._steps >= self._window and self._dist_raced
+              - self._progress[(self._steps - self._window) % len(self._progress)]
+              < self._min_progress_m):
+            reason = "no_progress"
+        terminated = reason is not None
+        if not terminated:
+            if self.max_laps is not None and self._laps >= self.max_laps:
+                reason = "max_laps"
+            elif self._steps >= self.max_steps:
+                reason = "max_steps"
+            truncated = reason is not None
+        if reason is not None:
+            info["end_reason"] = reason
+        return terminated, truncated
+
+
+class TopDownRenderer:
+    """Top-down RGB frames with PIL (no display): track, car rectangle, rangefinder rays.
+
+    view "track" shows the whole track north-up; view "car" a 120 m square centred on the car.
+    """
+
+    GRASS, TARMAC, EDGE, CAR, RAY = (58, 110, 52), (96, 96, 100), (235, 235, 235), (30, 90, 220), (250, 200, 40)
+
+    def __init__(self, track, size, view):
+        from PIL import Image, ImageDraw     # only needed when rendering
+        self._Image, self._ImageDraw = Image, ImageDraw
+        self.track, self.size, self.view = track, size, view
+        pts = np.concatenate([track.left, track.right])
+        lo, hi = pts.min(0), pts.max(0)
+        margin = 0.04 * float((hi - lo).max())
+        self._origin = lo - margin
+        self._scale = size / float((hi - lo).max() + 2 * margin)      # px per m, whole track
+        self._background = None
+        self._fig = None
+
+    def _draw_track(self, draw, to_px, scale):
+        loop = lambda p: [tuple(q) for q in to_px(np.vstack([p, p[:1]]))]
+        draw.line(loop(self.track.centerline), fill=self.TARMAC,
+                  width=max(1, round(self.track.width * scale)), joint="curve")
+        for edge in (self.track.left, self.track.right):
+            draw.line(loop(edge), fill=self.EDGE, width=max(1, round(0.3 * scale)))
+
+    def draw(self, pose, rays):
+        x, y, yaw = pose
+        if self.view == "track":
+            scale, origin = self._scale, self._origin
+
+            def to_px(p):
+                q = (np.asarray(p) - origin) * scale
+                return np.column_stack([q[:, 0], self.size - q[:, 1]])
+            if self._background is None:
+                self._background = self._Image.new("RGB", (self.size, self.size), self.GRASS)
+                self._draw_track(self._ImageDraw.Draw(self._background), to_px, scale)
+            img = self._background.copy()
+            draw = self._ImageDraw.Draw(img)
+        else:
+            scale = self.size / 120.0
+            centre = np.array([x, y])
+
+            def to_px(p):
+                q = (np.asarray(p) - centre) * scale
+                return np.column_stack([self.size / 2 + q[:, 0], self.size / 2 - q[:, 1]])
+            img = self._Image.new("RGB", (self.size, self.size), self.GRASS)
+            draw = self._ImageDraw.Draw(img)
+            self._draw_track(draw, to_px, scale)
+        ranges, angles_deg = rays
+        if ranges[0] >= 0:                                   # off the track they read -1
+            a = yaw + np.radians(angles_deg)
+            ends = np.column_stack([x + ranges * np.cos(a), y + ranges * np.sin(a)])
+            start = tuple(to_px([[x, y]])[0])
+            for end in to_px(ends):
+                draw.line([start, tuple(end)], fill=self.RAY, width=1)
+        c, s = math.cos(yaw), math.sin(yaw)
+        grow = max(1.0, 10.0 / (CAR_LENGTH * scale))        # at least 10 px long, to be seen
+        hl, hw = grow * CAR_LENGTH / 2, grow * CAR_WIDTH / 2
+        corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
+                   for dx, dy in ((hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw))]
+        draw.polygon([tuple(p) for p in to_px(corners)], fill=self.CAR)
+        return np.asarray(img, dtype=np.uint8)
+
+    def show(self, frame):
+        import matplotlib.pyplot as plt
+        if self._fig is None:
+            plt.ion()
+            self._fig, ax = plt.subplots()
+            ax.set_axis_off()
+            self._im = ax.imshow(frame)
+        else:
+            self._im.set_data(frame)
+        self._fig.canvas.draw_idle()
+        plt.pause(0.001)
+
+    def close(self):
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+            plt.close(self._fig)
+            self._fig = None
+
+
+gym.register(id="TorcsAalborg-v0", entry_point="torcs_env:TorcsEnv")

@@ -1,0 +1,77 @@
+"""Environment speed (issue 2 §6): TorcsEnv steps per second against gymnasium's Pendulum-v1.
+
+Both are made through gym.make (so both pay the same wrappers) and timed in the same run, in
+alternating repeats; the figures are medians over the repeats. Targets: a training-mode step
+costs at most 5x a Pendulum-v1 step; a compete-mode step at most 15x.
+
+    python benchmarks/bench_env.py [--steps 4000] [--repeats 7]
+"""
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import torcs_env  # noqa: E402,F401  (registers TorcsAalborg-v0)
+
+
+def driver_actions(n, seed):
+    """A fixed, plausible action stream: mild steering noise, mostly throttle."""
+    rng = np.random.default_rng(seed)
+    return [np.array([rng.uniform(-0.1, 0.1), rng.uniform(0.3, 0.8), 0.0], np.float32)
+            for _ in range(n)]
+
+
+def steps_per_second(env, actions, steer_to_axis):
+    """Steps/s over `actions` (resetting when an episode ends); steering on the axis if asked."""
+    env.reset(seed=0)
+    info = None
+    t0 = time.perf_counter()
+    for a in actions:
+        if steer_to_axis and info is not None:       # stay on the track: realistic episodes
+            a = a.copy()
+            a[0] += 0.5 * (info["angle"] - 0.5 * info["trackPos"])
+        _, _, terminated, truncated, info = env.step(a)
+        if terminated or truncated:
+            env.reset()
+            info = None
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--repeats", type=int, default=7)
+    args = p.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1:
+        p.error("--steps and --repeats must be positive")
+
+    pendulum = gym.make("Pendulum-v1")
+    pendulum_actions = [np.array([a], np.float32) for a in
+                        np.random.default_rng(0).uniform(-2, 2, args.steps)]
+    train = gym.make("TorcsAalborg-v0")
+    train_actions = driver_actions(args.steps, 0)
+    # Compete mode (9 computer-driven cars) goes here when it exists:
+    # compete = gym.make("TorcsAalborg-v0", mode="compete"), timed in the same loop below.
+
+    rates = {"Pendulum-v1": [], "TorcsAalborg-v0 train": []}
+    steps_per_second(train, train_actions[:200], True)            # warm caches
+    steps_per_second(pendulum, pendulum_actions[:200], False)
+    for _ in range(args.repeats):
+        rates["Pendulum-v1"].append(steps_per_second(pendulum, pendulum_actions, False))
+        rates["TorcsAalborg-v0 train"].append(steps_per_second(train, train_actions, True))
+
+    medians = {k: statistics.median(v) for k, v in rates.items()}
+    print(f"{args.steps} steps x {args.repeats} repeats, medians (gym.make, same run)")
+    for name, rate in medians.items():
+        print(f"  {name:<24} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
+    ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 train"]
+    print(f"  train-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 5)")
+
+
+if __name__ == "__main__":
+    main()
