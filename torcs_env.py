@@ -252,6 +252,8 @@ class Track:
         self.name, self.width, self.segments = name, float(width), segments
         self._build_centerline(segments, math.radians(max_chord_deg), max_chord_m, where)
         self._build_cells()
+        self._build_hint_grid()
+        self._build_edges()
         self._build_ray_grid(ray_cell_m)
 
     # -- construction ------------------------------------------------------
@@ -364,6 +366,26 @@ class Track:
         self._s_list = self._s_ext.tolist()
         self._h_list = self._h_ext.tolist()
 
+    def _build_hint_grid(self, cell=4.0):
+        """A coarse grid giving, for points within a track width of the axis, a nearby piece."""
+        s = np.union1d(self.s, np.arange(0.0, self.length, 0.25 * cell))
+        d = np.linspace(-self.width, self.width, int(math.ceil(8 * self.width / cell)) + 1)
+        i, _ = self._piece_at(s)
+        x, y, _ = self.point_at(s[:, None], d[None, :])
+        lo = np.array([x.min(), y.min()]) - cell
+        shape = (int((x.max() - lo[0]) / cell) + 2, int((y.max() - lo[1]) / cell) + 2)
+        grid = np.full(shape, -1, dtype=np.intp)
+        grid[((x - lo[0]) / cell).astype(int), ((y - lo[1]) / cell).astype(int)] = i[:, None]
+        self._hint_grid, self._hint_lo, self._hint_cell = grid.tolist(), lo.tolist(), cell
+
+    def _hint_at(self, x, y):
+        gx = int((x - self._hint_lo[0]) // self._hint_cell)
+        gy = int((y - self._hint_lo[1]) // self._hint_cell)
+        if 0 <= gx < len(self._hint_grid) and 0 <= gy < len(self._hint_grid[0]):
+            i = self._hint_grid[gx][gy]
+            return i if i >= 0 else None
+        return None
+
     # -- projection --------------------------------------------------------
 
     def _solve_piece(self, i, x, y):
@@ -419,15 +441,18 @@ class Track:
     def locate(self, x, y, hint=None):
         """(piece index, s, offset, heading) of point (x, y); see ``project``.
 
-        With ``hint`` (the piece index this returned for the same car at its previous step) the
-        search walks from that piece, so a call costs a few microseconds; it falls back to a
-        search over every piece when the walk does not settle or the point is more than a
-        track width off the axis.
+        The search walks from piece ``hint`` (the index this returned for the same car at its
+        previous step) or, without one, from the piece a coarse grid lists for the point; it
+        falls back to a search over every piece when the walk does not settle or ends more
+        than a track width off the axis. On the track the answer is unique, so every route
+        gives the same one.
         """
         x, y = float(x), float(y)
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"project: position must be finite, got ({x}, {y})")
         found = None
+        if hint is None:
+            hint = self._hint_at(x, y)
         if hint is not None:
             n_pieces = len(self._cell_rows)
             i = int(hint) % n_pieces
@@ -503,6 +528,25 @@ class Track:
 
     # -- rangefinders ------------------------------------------------------
 
+    def _build_edges(self):
+        """The edges as segments: real (M, 2) arrays for the grid, complex ones for the strip.
+
+        Leaf j is the segment right_j -> left_j. The complex arrays hold every edge vertex
+        twice (and the edge arrays the left edge, then the right edge), so that a window of
+        leaves or pieces is a plain slice or index that never wraps.
+        """
+        a = np.concatenate((self.left, self.right))
+        b = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0)))
+        self._edge_a, self._edge_e = a, b - a
+        left_c = np.tile(self.left[:, 0] + 1j * self.left[:, 1], 2)
+        right_c = np.tile(self.right[:, 0] + 1j * self.right[:, 1], 2)
+        self._leaves_forward = np.stack((right_c, left_c))
+        self._leaves_backward = np.ascontiguousarray(np.stack((left_c, right_c))[:, ::-1])
+        self._edge_start_conj = np.concatenate((left_c, right_c)).conj()
+        self._edge_vec = np.concatenate((np.roll(left_c, -1) - left_c,
+                                         np.roll(right_c, -1) - right_c))
+        self._fans = {}
+
     def _build_ray_grid(self, cell):
         """A uniform grid whose cells list the edge segments near them.
 
@@ -512,40 +556,27 @@ class Track:
         that it meets once the cell is grown by cell/2 on every side; a ray then only needs the
         segments of the cells its samples fall in, and the answer is exact.
         """
-        a = np.concatenate((self.left, self.right))
-        b = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0)))
-        self._edge_a, self._edge_e = a, b - a
-        # the same edges as complex numbers, for rays that start inside the strip: leaf j is
-        # right_j -> left_j; the edge arrays hold left twice, then right twice, so an index
-        # never needs wrapping
-        left_c = np.tile(self.left[:, 0] + 1j * self.left[:, 1], 2)
-        right_c = np.tile(self.right[:, 0] + 1j * self.right[:, 1], 2)
-        self._leaves_forward = np.stack((right_c, left_c))
-        self._leaves_backward = np.ascontiguousarray(np.stack((left_c, right_c))[:, ::-1])
-        self._edge_start_conj = np.concatenate((left_c, right_c)).conj()
-        self._edge_vec = np.concatenate((np.roll(left_c, -1) - left_c,
-                                         np.roll(right_c, -1) - right_c))
-        self._fans = {}
+        a, b = self._edge_a, self._edge_a + self._edge_e
         margin = 0.5 * cell
         lo = np.minimum(a, b).min(axis=0) - margin - cell
         hi = np.maximum(a, b).max(axis=0) + margin + cell
         nx, ny = (np.ceil((hi - lo) / cell).astype(int) + 1)
-        cell_ids, seg_ids = [], []
-        for k in range(len(a)):
-            (ax, ay), (bx, by) = a[k], b[k]
-            i0, j0 = np.floor((np.minimum(a[k], b[k]) - margin - lo) / cell).astype(int)
-            i1, j1 = np.floor((np.maximum(a[k], b[k]) + margin - lo) / cell).astype(int)
-            ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-            ii, jj = ii.ravel(), jj.ravel()
-            hit = _segment_meets_boxes(ax, ay, bx, by,
-                                       lo[0] + ii * cell - margin, lo[0] + (ii + 1) * cell + margin,
-                                       lo[1] + jj * cell - margin, lo[1] + (jj + 1) * cell + margin)
-            cell_ids.append(ii[hit] * ny + jj[hit])
-            seg_ids.append(np.full(hit.sum(), k))
-        cell_ids, seg_ids = np.concatenate(cell_ids), np.concatenate(seg_ids)
-        order = np.lexsort((seg_ids, cell_ids))
-        cell_ids, self._grid_segs = cell_ids[order], seg_ids[order]
-        self._grid_count = np.bincount(cell_ids, minlength=nx * ny)
+        # every (segment, cell) pair within each segment's grown bounding box ...
+        first = np.floor((np.minimum(a, b) - margin - lo) / cell).astype(int)
+        last = np.floor((np.maximum(a, b) + margin - lo) / cell).astype(int)
+        span = last - first + 1
+        count = span[:, 0] * span[:, 1]
+        seg = np.repeat(np.arange(len(a)), count)
+        k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        gi = first[seg, 0] + k // span[seg, 1]
+        gj = first[seg, 1] + k % span[seg, 1]
+        # ... kept where the segment really meets the grown cell
+        box_lo = lo + np.column_stack((gi, gj)) * cell - margin
+        keep = _segments_meet_boxes(a[seg], b[seg], box_lo, box_lo + cell + 2 * margin)
+        cells, seg = gi[keep] * ny + gj[keep], seg[keep]
+        order = np.lexsort((seg, cells))
+        self._grid_segs = seg[order]
+        self._grid_count = np.bincount(cells, minlength=nx * ny)
         self._grid_start = np.concatenate(([0], np.cumsum(self._grid_count)[:-1]))
         self._grid_lo, self._grid_cell, self._grid_shape = lo, cell, (nx, ny)
         self._ray_samples = {}
@@ -695,18 +726,20 @@ class Track:
         return out
 
 
-def _segment_meets_boxes(ax, ay, bx, by, x0, x1, y0, y1):
-    """Whether segment a-b meets each axis-aligned box [x0, x1] x [y0, y1] (slab clipping)."""
-    t_lo, t_hi = np.zeros_like(x0), np.ones_like(x0)
-    for p, e, lo, hi in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
-        if e == 0.0:
-            inside = (p >= lo) & (p <= hi)
-            t_hi = np.where(inside, t_hi, -1.0)
-            continue
-        ta, tb = (lo - p) / e, (hi - p) / e
-        t_lo = np.maximum(t_lo, np.minimum(ta, tb))
-        t_hi = np.minimum(t_hi, np.maximum(ta, tb))
-    return t_lo <= t_hi
+def _segments_meet_boxes(a, b, box_lo, box_hi):
+    """Whether each segment a_k -> b_k meets the box [box_lo_k, box_hi_k] ((K, 2) arrays).
+
+    Slab clipping: the parameter range of the segment inside each pair of parallel box sides,
+    intersected over x and y and with [0, 1].
+    """
+    e = b - a
+    inside = (a >= box_lo) & (a <= box_hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (box_lo - a) / e, (box_hi - a) / e
+    flat = e == 0.0  # parallel to a pair of sides: in the slab for every t, or for none
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1))
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1))
+    return np.maximum(enter.max(axis=1), 0.0) <= np.minimum(leave.min(axis=1), 1.0)
 
 
 def _ray_hits(x, y, dx, dy, a, e, max_range):
@@ -800,14 +833,14 @@ SCALAR_XP = _Namespace(
     minimum=lambda a, b: a if a < b else b,      # the builtins min/max cost 3x more
     maximum=lambda a, b: a if a > b else b,
     clip=lambda x, lo, hi: lo if x < lo else (hi if x > hi else x),
-    take=lambda table, i: table[i],
+    table=tuple,                                 # a lookup table, indexed by an int
     interp=_interp_scalar,
     first_gear=lambda like: 1,
 )
 NUMPY_XP = _Namespace(
     sin=np.sin, cos=np.cos, tan=np.tan, sqrt=np.sqrt, atan2=np.arctan2,
     minimum=np.minimum, maximum=np.maximum, clip=np.clip,
-    take=lambda table, i: np.asarray(table)[i],
+    table=np.asarray,                            # indexed by an int array: one entry per car
     interp=np.interp,
     first_gear=lambda like: np.ones(np.shape(like), dtype=np.int64),
 )
@@ -868,7 +901,8 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     """
     # Locals, not attributes, inside the loop: this is the simulator's hot path.
     sqrt, cos, sin, atan2 = xp.sqrt, xp.cos, xp.sin, xp.atan2
-    minimum, maximum, clip, take, interp = xp.minimum, xp.maximum, xp.clip, xp.take, xp.interp
+    minimum, maximum, clip, interp = xp.minimum, xp.maximum, xp.clip, xp.interp
+    upshift, downshift, ratios = xp.table(UPSHIFT_MS), xp.table(DOWNSHIFT_MS), xp.table(_RATIO_TOTAL)
     x, y, yaw, vx, vy, gear, wheelspin = car.x, car.y, car.yaw, car.vx, car.vy, car.gear, car.wheelspin
     inv_dt = 1.0 / dt
     drive_cmd = accel * _ACCEL_PER_NM
@@ -884,8 +918,8 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
         vx, vy = vx * k, vy * k
         u = vx * cos(yaw) + vy * sin(yaw)                 # speed along the heading
         # 2. gearbox, engine (the clutch slips in first gear), driven-axle traction, resistances
-        gear = gear + (u > take(UPSHIFT_MS, gear)) - (u < take(DOWNSHIFT_MS, gear))
-        ratio = take(_RATIO_TOTAL, gear)
+        gear = gear + (u > upshift[gear]) - (u < downshift[gear])
+        ratio = ratios[gear]
         rpm = (u + WHEELSPIN_S * wheelspin) * ratio * _RPM_PER_MS
         rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * (rpm_launch - IDLE_RPM)), REV_MAX)
         a_drive = drive_cmd * interp(rpm, TORQUE_RPM, TORQUE_NM) * (rpm < REV_LIMIT) * ratio
@@ -1003,6 +1037,19 @@ def scaled_observation(angle, track, track_pos, speed_x, speed_y, speed_z, wheel
 END_REASONS = ("off_track", "backwards", "no_progress", "max_steps", "max_laps")
 
 
+def substeps(control_dt, physics_dt):
+    """(n, dt): n equal physics substeps of dt <= physics_dt that fill one action.
+
+    dt is physics_dt itself when it divides control_dt, so the physics is the same whatever the
+    action rate (0.2 s = 10 x 0.02 s, bit for bit).
+    """
+    ratio = control_dt / physics_dt
+    if abs(ratio - round(ratio)) < 1e-9:
+        return max(1, round(ratio)), physics_dt
+    n = math.ceil(ratio)
+    return n, control_dt / n
+
+
 @functools.lru_cache(maxsize=1)
 def _aalborg():
     """Aalborg, built once per process and shared by every environment (it is read-only)."""
@@ -1092,13 +1139,7 @@ class TorcsEnv(gym.Env):
         if max_laps is not None and not (isinstance(max_laps, (int, np.integer)) and max_laps > 0):
             raise ValueError(f"max_laps must be None or a positive integer, got {max_laps!r}")
         self.control_dt = float(control_dt)
-        # Equal substeps fill the action; physics_dt itself when it divides control_dt, so that
-        # the physics is the same whatever control_dt is (0.2 s = 10 x 0.02 s).
-        ratio = self.control_dt / physics_dt
-        self._n_sub = round(ratio) if abs(ratio - round(ratio)) < 1e-9 else math.ceil(ratio)
-        self._n_sub = max(1, self._n_sub)
-        self.physics_dt = (float(physics_dt) if self._n_sub == round(ratio)
-                           else self.control_dt / self._n_sub)
+        self._n_sub, self.physics_dt = substeps(self.control_dt, float(physics_dt))
         self.max_steps, self.max_laps = int(max_steps), max_laps
         self.angles_deg = rangefinder_fan(rangefinder_angles)
         self.reward_kwargs = dict(reward_kwargs or {})
@@ -1113,7 +1154,8 @@ class TorcsEnv(gym.Env):
                              f"{render_mode!r}")
         if render_view not in ("track", "car"):
             raise ValueError(f"render_view must be 'track' or 'car', got {render_view!r}")
-        self.render_mode, self.render_view, self.render_size = render_mode, render_view, int(render_size)
+        self.render_mode, self.render_view = render_mode, render_view
+        self.render_size = int(render_size)
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
 
         self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
@@ -1123,6 +1165,7 @@ class TorcsEnv(gym.Env):
         high = np.array([1] + [1] * 19 + [inf] * 8 + [1], np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._half_width = self.track.width / 2.0
+        self._no_opponents = np.full(OPPONENT_SECTORS, OPPONENT_NONE)   # copied into each info
         self._car = None
         self._renderer = None
 
@@ -1185,7 +1228,7 @@ class TorcsEnv(gym.Env):
             return None
         if self._renderer is None:
             self._renderer = TopDownRenderer(self.track, self.render_size, self.render_view)
-        frame = self._renderer.draw(self._last_pose, self._last_rays)
+        frame = self._renderer.draw([self._last_pose], self._last_rays)
         if self.render_mode == "rgb_array":
             return frame
         self._renderer.show(frame)
@@ -1238,7 +1281,7 @@ class TorcsEnv(gym.Env):
             "curLapTime": self._time - self._lap_start,
             "lastLapTime": self._lap_times[-1] if self._lap_times else 0.0,
             "lap_times": list(self._lap_times),
-            "racePos": 1, "opponents": np.full(OPPONENT_SECTORS, OPPONENT_NONE), "damage": 0.0,
+            "racePos": 1, "opponents": self._no_opponents.copy(), "damage": 0.0,
             "pose": self._last_pose,
             "reward_terms": {k: float(v) for k, v in terms.items()},
             "grip_use": grip_use,
@@ -1285,12 +1328,15 @@ class TorcsEnv(gym.Env):
 
 
 class TopDownRenderer:
-    """Top-down RGB frames with PIL (no display): track, car rectangle, rangefinder rays.
+    """Top-down RGB frames with PIL (no display): track, cars, our car's rangefinder rays.
 
-    view "track" shows the whole track north-up; view "car" a 120 m square centred on the car.
+    view "track" shows the whole track north-up; view "car" a 120 m square centred on our car.
+    Cars are CAR_LENGTH x CAR_WIDTH rectangles (drawn at least 10 px long): ours blue, any
+    others orange, as in the paper's Figure 5.
     """
 
-    GRASS, TARMAC, EDGE, CAR, RAY = (58, 110, 52), (96, 96, 100), (235, 235, 235), (30, 90, 220), (250, 200, 40)
+    GRASS, TARMAC, EDGE = (58, 110, 52), (96, 96, 100), (235, 235, 235)
+    CAR, OTHER_CAR, RAY = (30, 90, 220), (245, 130, 30), (250, 200, 40)
 
     def __init__(self, track, size, view):
         from PIL import Image, ImageDraw     # only needed when rendering
@@ -1304,15 +1350,33 @@ class TopDownRenderer:
         self._background = None
         self._fig = None
 
-    def _draw_track(self, draw, to_px, scale):
-        loop = lambda p: [tuple(q) for q in to_px(np.vstack([p, p[:1]]))]
-        draw.line(loop(self.track.centerline), fill=self.TARMAC,
-                  width=max(1, round(self.track.width * scale)), joint="curve")
-        for edge in (self.track.left, self.track.right):
-            draw.line(loop(edge), fill=self.EDGE, width=max(1, round(0.3 * scale)))
+    def _draw_track(self, draw, to_px, scale, near=None, radius=None):
+        """The tarmac and its edges; with `near`, only the vertices within radius of it."""
+        n = len(self.track.centerline)
+        if near is None:
+            runs = [np.r_[np.arange(n), 0]]
+        else:
+            d = np.hypot(*(self.track.centerline - near).T)
+            keep = np.flatnonzero(d < radius)
+            if len(keep) == 0:
+                return
+            runs = np.split(keep, np.flatnonzero(np.diff(keep) > 1) + 1)
+            runs = [np.r_[run[0] - 1 if run[0] > 0 else n - 1, run, (run[-1] + 1) % n]
+                    for run in runs]                      # one vertex more at each end
+        half = self.track.width * scale / 2
+        for run in runs:
+            pts = to_px(self.track.centerline[run])
+            draw.line([tuple(q) for q in pts], fill=self.TARMAC, width=max(1, round(2 * half)))
+            for px, py in pts:                            # round joints, without PIL's gaps
+                draw.ellipse((px - half, py - half, px + half, py + half), fill=self.TARMAC)
+        for run in runs:
+            for edge in (self.track.left, self.track.right):
+                draw.line([tuple(q) for q in to_px(edge[run])], fill=self.EDGE,
+                          width=max(1, round(0.3 * scale)))
 
-    def draw(self, pose, rays):
-        x, y, yaw = pose
+    def draw(self, poses, rays):
+        """An (size, size, 3) uint8 frame; poses: (x, y, yaw) of each car's CG, ours first."""
+        x, y, yaw = poses[0]
         if self.view == "track":
             scale, origin = self._scale, self._origin
 
@@ -1333,7 +1397,7 @@ class TopDownRenderer:
                 return np.column_stack([self.size / 2 + q[:, 0], self.size / 2 - q[:, 1]])
             img = self._Image.new("RGB", (self.size, self.size), self.GRASS)
             draw = self._ImageDraw.Draw(img)
-            self._draw_track(draw, to_px, scale)
+            self._draw_track(draw, to_px, scale, near=centre, radius=120.0)
         ranges, angles_deg = rays
         if ranges[0] >= 0:                                   # off the track they read -1
             a = yaw + np.radians(angles_deg)
@@ -1341,12 +1405,14 @@ class TopDownRenderer:
             start = tuple(to_px([[x, y]])[0])
             for end in to_px(ends):
                 draw.line([start, tuple(end)], fill=self.RAY, width=1)
-        c, s = math.cos(yaw), math.sin(yaw)
         grow = max(1.0, 10.0 / (CAR_LENGTH * scale))        # at least 10 px long, to be seen
         hl, hw = grow * CAR_LENGTH / 2, grow * CAR_WIDTH / 2
-        corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
-                   for dx, dy in ((hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw))]
-        draw.polygon([tuple(p) for p in to_px(corners)], fill=self.CAR)
+        for k, (cx, cy, cyaw) in reversed(list(enumerate(poses))):     # ours on top
+            c, s = math.cos(cyaw), math.sin(cyaw)
+            corners = [(cx + c * dx - s * dy, cy + s * dx + c * dy)
+                       for dx, dy in ((hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw))]
+            draw.polygon([tuple(p) for p in to_px(corners)],
+                         fill=self.CAR if k == 0 else self.OTHER_CAR)
         return np.asarray(img, dtype=np.uint8)
 
     def show(self, frame):

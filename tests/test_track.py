@@ -269,13 +269,15 @@ def test_project_inverts_point_at(aalborg):
         ds = (s_k - s[k] + aalborg.length / 2) % aalborg.length - aalborg.length / 2
         assert abs(ds) < 1e-6 and abs(d_k - d[k]) < 1e-6
         assert abs(math.remainder(h_k - h[k], 2 * math.pi)) < 1e-9
-    # the hinted walk along a driven path gives the same answers as the global search
-    path_s = np.linspace(0, 3 * aalborg.length, 4000)
-    px, py, _ = aalborg.point_at(path_s, 3.0 * np.sin(path_s / 40))
+    # the walk from the previous step's piece, along a driven path (two laps, up to 1 m off
+    # the track), gives what the search over every piece gives
+    path_s = np.linspace(0, 2 * aalborg.length, 3000)
+    px, py, _ = aalborg.point_at(path_s, 6.0 * np.sin(path_s / 40))
+    s_all, d_all, h_all = aalborg.project_many(px, py)
     for k in range(len(path_s)):
         hint, s_k, d_k, h_k = aalborg.locate(px[k], py[k], hint=hint)
-        assert (s_k, d_k, h_k) == pytest.approx(aalborg.project(px[k], py[k]), abs=1e-9)
-    s_many, d_many, h_many = aalborg.project_many(x, y)
+        assert (s_k, d_k, h_k) == pytest.approx((s_all[k], d_all[k], h_all[k]), abs=1e-9)
+    s_many, d_many, _ = aalborg.project_many(x, y)
     assert np.allclose(np.cos(2 * np.pi * (s_many - s) / aalborg.length), 1) \
         and np.allclose(d_many, d)
 
@@ -303,31 +305,45 @@ def test_off_track_project_still_works(aalborg):
 
 
 def brute_force_rays(track, x, y, yaw, angles_deg, max_range):
-    """Every ray against every edge segment, solved as a 2x2 linear system."""
+    """Every ray against every edge segment: [d, -e] [r, u]^T = a - p by Cramer's rule."""
     a = np.concatenate((track.left, track.right))
-    b = np.concatenate((np.roll(track.left, -1, axis=0), np.roll(track.right, -1, axis=0)))
-    out = []
-    for th in yaw + np.radians(angles_deg):
-        d = np.array([math.cos(th), math.sin(th)])
-        e = b - a
-        m = np.stack([np.broadcast_to(d, e.shape), -e], axis=-1)  # [d, -e] [r, u]^T = a - p
-        det = np.linalg.det(m)
-        ok = np.abs(det) > 1e-12
-        ru = np.linalg.solve(m[ok], (a[ok] - [x, y])[..., None])[..., 0]
-        hit = (ru[:, 0] >= 0) & (ru[:, 1] >= 0) & (ru[:, 1] <= 1) & (ru[:, 0] <= max_range)
-        out.append(ru[hit, 0].min() if hit.any() else max_range)
-    return np.array(out)
+    e = np.concatenate((np.roll(track.left, -1, axis=0), np.roll(track.right, -1, axis=0))) - a
+    th = yaw + np.radians(angles_deg)[:, None]
+    dx, dy = np.cos(th), np.sin(th)
+    wx, wy = a[:, 0] - x, a[:, 1] - y
+    det = -dx * e[:, 1] + e[:, 0] * dy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (-wx * e[:, 1] + e[:, 0] * wy) / det
+        u = (dx * wy - dy * wx) / det
+    hit = (det != 0) & (r >= 0) & (u >= 0) & (u <= 1) & (r <= max_range)
+    return np.where(hit, r, max_range).min(axis=1)
+
+
+def random_poses(track, count, seed):
+    """On-track poses; mostly near the track's heading, a fifth facing anywhere."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        x, y, h = track.point_at(rng.uniform(0, track.length), rng.uniform(-4.99, 4.99))
+        yaw = h + rng.normal(0, 0.5) if rng.random() < 0.8 else rng.uniform(-math.pi, math.pi)
+        yield x, y, yaw
 
 
 @pytest.mark.parametrize("fan", [REFERENCE_FAN, SCR_FAN])
 def test_rangefinders_equal_brute_force(aalborg, fan):
-    rng = np.random.default_rng(7)
-    for _ in range(100):
-        x, y, h = aalborg.point_at(rng.uniform(0, aalborg.length), rng.uniform(-4.99, 4.99))
-        yaw = h + rng.normal(0, 0.5) if rng.random() < 0.8 else rng.uniform(-math.pi, math.pi)
+    for x, y, yaw in random_poses(aalborg, 200, seed=7):
         got = aalborg.rangefinders(x, y, yaw, fan)
         assert np.allclose(got, brute_force_rays(aalborg, x, y, yaw, fan, 200.0),
                            rtol=0, atol=1e-7)
+
+
+def test_rangefinder_grid_equals_brute_force(aalborg, monkeypatch):
+    # the grid walk, which rays from off the track (or any odd case) fall back to
+    monkeypatch.setattr(aalborg, "_rays_through_pieces", lambda *args: None)
+    for x, y, yaw in random_poses(aalborg, 60, seed=8):
+        for max_range in (200.0, 35.0):
+            got = aalborg.rangefinders(x, y, yaw, SCR_FAN, max_range=max_range)
+            assert np.allclose(got, brute_force_rays(aalborg, x, y, yaw, SCR_FAN, max_range),
+                               rtol=0, atol=1e-7)
 
 
 def test_rangefinders_by_hand_and_off_track(aalborg):
