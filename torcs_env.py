@@ -252,6 +252,8 @@ class Track:
         self.name, self.width, self.segments = name, float(width), segments
         self._build_centerline(segments, math.radians(max_chord_deg), max_chord_m, where)
         self._build_cells()
+        self._build_hint_grid()
+        self._build_edges()
         self._build_ray_grid(ray_cell_m)
 
     # -- construction ------------------------------------------------------
@@ -364,6 +366,26 @@ class Track:
         self._s_list = self._s_ext.tolist()
         self._h_list = self._h_ext.tolist()
 
+    def _build_hint_grid(self, cell=4.0):
+        """A coarse grid giving, for points within a track width of the axis, a nearby piece."""
+        s = np.union1d(self.s, np.arange(0.0, self.length, 0.25 * cell))
+        d = np.linspace(-self.width, self.width, int(math.ceil(8 * self.width / cell)) + 1)
+        i, _ = self._piece_at(s)
+        x, y, _ = self.point_at(s[:, None], d[None, :])
+        lo = np.array([x.min(), y.min()]) - cell
+        shape = (int((x.max() - lo[0]) / cell) + 2, int((y.max() - lo[1]) / cell) + 2)
+        grid = np.full(shape, -1, dtype=np.intp)
+        grid[((x - lo[0]) / cell).astype(int), ((y - lo[1]) / cell).astype(int)] = i[:, None]
+        self._hint_grid, self._hint_lo, self._hint_cell = grid.tolist(), lo.tolist(), cell
+
+    def _hint_at(self, x, y):
+        gx = int((x - self._hint_lo[0]) // self._hint_cell)
+        gy = int((y - self._hint_lo[1]) // self._hint_cell)
+        if 0 <= gx < len(self._hint_grid) and 0 <= gy < len(self._hint_grid[0]):
+            i = self._hint_grid[gx][gy]
+            return i if i >= 0 else None
+        return None
+
     # -- projection --------------------------------------------------------
 
     def _solve_piece(self, i, x, y):
@@ -419,15 +441,18 @@ class Track:
     def locate(self, x, y, hint=None):
         """(piece index, s, offset, heading) of point (x, y); see ``project``.
 
-        With ``hint`` (the piece index this returned for the same car at its previous step) the
-        search walks from that piece, so a call costs a few microseconds; it falls back to a
-        search over every piece when the walk does not settle or the point is more than a
-        track width off the axis.
+        The search walks from piece ``hint`` (the index this returned for the same car at its
+        previous step) or, without one, from the piece a coarse grid lists for the point; it
+        falls back to a search over every piece when the walk does not settle or ends more
+        than a track width off the axis. On the track the answer is unique, so every route
+        gives the same one.
         """
         x, y = float(x), float(y)
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"project: position must be finite, got ({x}, {y})")
         found = None
+        if hint is None:
+            hint = self._hint_at(x, y)
         if hint is not None:
             n_pieces = len(self._cell_rows)
             i = int(hint) % n_pieces
@@ -503,6 +528,25 @@ class Track:
 
     # -- rangefinders ------------------------------------------------------
 
+    def _build_edges(self):
+        """The edges as segments: real (M, 2) arrays for the grid, complex ones for the strip.
+
+        Leaf j is the segment right_j -> left_j. The complex arrays hold every edge vertex
+        twice (and the edge arrays the left edge, then the right edge), so that a window of
+        leaves or pieces is a plain slice or index that never wraps.
+        """
+        a = np.concatenate((self.left, self.right))
+        b = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0)))
+        self._edge_a, self._edge_e = a, b - a
+        left_c = np.tile(self.left[:, 0] + 1j * self.left[:, 1], 2)
+        right_c = np.tile(self.right[:, 0] + 1j * self.right[:, 1], 2)
+        self._leaves_forward = np.stack((right_c, left_c))
+        self._leaves_backward = np.ascontiguousarray(np.stack((left_c, right_c))[:, ::-1])
+        self._edge_start_conj = np.concatenate((left_c, right_c)).conj()
+        self._edge_vec = np.concatenate((np.roll(left_c, -1) - left_c,
+                                         np.roll(right_c, -1) - right_c))
+        self._fans = {}
+
     def _build_ray_grid(self, cell):
         """A uniform grid whose cells list the edge segments near them.
 
@@ -512,40 +556,27 @@ class Track:
         that it meets once the cell is grown by cell/2 on every side; a ray then only needs the
         segments of the cells its samples fall in, and the answer is exact.
         """
-        a = np.concatenate((self.left, self.right))
-        b = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0)))
-        self._edge_a, self._edge_e = a, b - a
-        # the same edges as complex numbers, for rays that start inside the strip: leaf j is
-        # right_j -> left_j; the edge arrays hold left twice, then right twice, so an index
-        # never needs wrapping
-        left_c = np.tile(self.left[:, 0] + 1j * self.left[:, 1], 2)
-        right_c = np.tile(self.right[:, 0] + 1j * self.right[:, 1], 2)
-        self._leaves_forward = np.stack((right_c, left_c))
-        self._leaves_backward = np.ascontiguousarray(np.stack((left_c, right_c))[:, ::-1])
-        self._edge_start_conj = np.concatenate((left_c, right_c)).conj()
-        self._edge_vec = np.concatenate((np.roll(left_c, -1) - left_c,
-                                         np.roll(right_c, -1) - right_c))
-        self._fans = {}
+        a, b = self._edge_a, self._edge_a + self._edge_e
         margin = 0.5 * cell
         lo = np.minimum(a, b).min(axis=0) - margin - cell
         hi = np.maximum(a, b).max(axis=0) + margin + cell
         nx, ny = (np.ceil((hi - lo) / cell).astype(int) + 1)
-        cell_ids, seg_ids = [], []
-        for k in range(len(a)):
-            (ax, ay), (bx, by) = a[k], b[k]
-            i0, j0 = np.floor((np.minimum(a[k], b[k]) - margin - lo) / cell).astype(int)
-            i1, j1 = np.floor((np.maximum(a[k], b[k]) + margin - lo) / cell).astype(int)
-            ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-            ii, jj = ii.ravel(), jj.ravel()
-            hit = _segment_meets_boxes(ax, ay, bx, by,
-                                       lo[0] + ii * cell - margin, lo[0] + (ii + 1) * cell + margin,
-                                       lo[1] + jj * cell - margin, lo[1] + (jj + 1) * cell + margin)
-            cell_ids.append(ii[hit] * ny + jj[hit])
-            seg_ids.append(np.full(hit.sum(), k))
-        cell_ids, seg_ids = np.concatenate(cell_ids), np.concatenate(seg_ids)
-        order = np.lexsort((seg_ids, cell_ids))
-        cell_ids, self._grid_segs = cell_ids[order], seg_ids[order]
-        self._grid_count = np.bincount(cell_ids, minlength=nx * ny)
+        # every (segment, cell) pair within each segment's grown bounding box ...
+        first = np.floor((np.minimum(a, b) - margin - lo) / cell).astype(int)
+        last = np.floor((np.maximum(a, b) + margin - lo) / cell).astype(int)
+        span = last - first + 1
+        count = span[:, 0] * span[:, 1]
+        seg = np.repeat(np.arange(len(a)), count)
+        k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        gi = first[seg, 0] + k // span[seg, 1]
+        gj = first[seg, 1] + k % span[seg, 1]
+        # ... kept where the segment really meets the grown cell
+        box_lo = lo + np.column_stack((gi, gj)) * cell - margin
+        keep = _segments_meet_boxes(a[seg], b[seg], box_lo, box_lo + cell + 2 * margin)
+        cells, seg = gi[keep] * ny + gj[keep], seg[keep]
+        order = np.lexsort((seg, cells))
+        self._grid_segs = seg[order]
+        self._grid_count = np.bincount(cells, minlength=nx * ny)
         self._grid_start = np.concatenate(([0], np.cumsum(self._grid_count)[:-1]))
         self._grid_lo, self._grid_cell, self._grid_shape = lo, cell, (nx, ny)
         self._ray_samples = {}
@@ -695,18 +726,20 @@ class Track:
         return out
 
 
-def _segment_meets_boxes(ax, ay, bx, by, x0, x1, y0, y1):
-    """Whether segment a-b meets each axis-aligned box [x0, x1] x [y0, y1] (slab clipping)."""
-    t_lo, t_hi = np.zeros_like(x0), np.ones_like(x0)
-    for p, e, lo, hi in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
-        if e == 0.0:
-            inside = (p >= lo) & (p <= hi)
-            t_hi = np.where(inside, t_hi, -1.0)
-            continue
-        ta, tb = (lo - p) / e, (hi - p) / e
-        t_lo = np.maximum(t_lo, np.minimum(ta, tb))
-        t_hi = np.minimum(t_hi, np.maximum(ta, tb))
-    return t_lo <= t_hi
+def _segments_meet_boxes(a, b, box_lo, box_hi):
+    """Whether each segment a_k -> b_k meets the box [box_lo_k, box_hi_k] ((K, 2) arrays).
+
+    Slab clipping: the parameter range of the segment inside each pair of parallel box sides,
+    intersected over x and y and with [0, 1].
+    """
+    e = b - a
+    inside = (a >= box_lo) & (a <= box_hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (box_lo - a) / e, (box_hi - a) / e
+    flat = e == 0.0  # parallel to a pair of sides: in the slab for every t, or for none
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1))
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1))
+    return np.maximum(enter.max(axis=1), 0.0) <= np.minimum(leave.min(axis=1), 1.0)
 
 
 def _ray_hits(x, y, dx, dy, a, e, max_range):
