@@ -329,7 +329,12 @@ def random_poses(track, count, seed):
 
 
 @pytest.mark.parametrize("fan", [REFERENCE_FAN, SCR_FAN])
-def test_rangefinders_equal_brute_force(aalborg, fan):
+def test_rangefinders_equal_brute_force(aalborg, fan, monkeypatch):
+    # from on the track the walk through the strip's pieces answers every ray by itself
+    def no_grid(*args):
+        raise AssertionError("fell back to the grid from a pose on the track")
+
+    monkeypatch.setattr(aalborg, "_rays_through_grid", no_grid)
     for x, y, yaw in random_poses(aalborg, 200, seed=7):
         got = aalborg.rangefinders(x, y, yaw, fan)
         assert np.allclose(got, brute_force_rays(aalborg, x, y, yaw, fan, 200.0),
