@@ -833,6 +833,7 @@ SCALAR_XP = _Namespace(
     minimum=lambda a, b: a if a < b else b,      # the builtins min/max cost 3x more
     maximum=lambda a, b: a if a > b else b,
     clip=lambda x, lo, hi: lo if x < lo else (hi if x > hi else x),
+    any=bool,
     table=tuple,                                 # a lookup table, indexed by an int
     interp=_interp_scalar,
     first_gear=lambda like: 1,
@@ -840,6 +841,7 @@ SCALAR_XP = _Namespace(
 NUMPY_XP = _Namespace(
     sin=np.sin, cos=np.cos, tan=np.tan, sqrt=np.sqrt, atan2=np.arctan2,
     minimum=np.minimum, maximum=np.maximum, clip=np.clip,
+    any=np.any,
     table=np.asarray,                            # indexed by an int array: one entry per car
     interp=np.interp,
     first_gear=lambda like: np.ones(np.shape(like), dtype=np.int64),
@@ -901,7 +903,7 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     """
     # Locals, not attributes, inside the loop: this is the simulator's hot path.
     sqrt, cos, sin, atan2 = xp.sqrt, xp.cos, xp.sin, xp.atan2
-    minimum, maximum, clip, interp = xp.minimum, xp.maximum, xp.clip, xp.interp
+    minimum, maximum, clip, interp, any_ = xp.minimum, xp.maximum, xp.clip, xp.interp, xp.any
     upshift, downshift, ratios = xp.table(UPSHIFT_MS), xp.table(DOWNSHIFT_MS), xp.table(_RATIO_TOTAL)
     x, y, yaw, vx, vy, gear, wheelspin = car.x, car.y, car.yaw, car.vx, car.vy, car.gear, car.wheelspin
     inv_dt = 1.0 / dt
@@ -937,9 +939,13 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
         scale = minimum(1.0, a_limit / (a_request + 1e-12))
         vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
         # 4. yaw: kinematic while the tyres hold; a bounded extra over the velocity's turn if not
-        turn = atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) * inv_dt
-        sliding_yaw_rate = turn + clip(yaw_rate_kin - turn, -SLIDE_YAW_RATE, SLIDE_YAW_RATE)
-        yaw_rate = yaw_rate_kin + (scale < 1.0) * (sliding_yaw_rate - yaw_rate_kin)
+        sliding = scale < 1.0
+        if any_(sliding):                       # skipped in the common case: no car sliding
+            turn = atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) * inv_dt
+            sliding_yaw_rate = turn + clip(yaw_rate_kin - turn, -SLIDE_YAW_RATE, SLIDE_YAW_RATE)
+            yaw_rate = yaw_rate_kin + sliding * (sliding_yaw_rate - yaw_rate_kin)
+        else:
+            yaw_rate = yaw_rate_kin
         vx, vy = vx_new, vy_new
         x, y, yaw = x + vx * dt, y + vy * dt, yaw + yaw_rate * dt
         a_tyre = a_request * scale
@@ -1293,8 +1299,7 @@ class TorcsEnv(gym.Env):
         length = self.track.length
         if self._s is not None:
             ds = (s - self._s + 0.5 * length) % length - 0.5 * length
-            before = self._dist_raced
-            self._dist_raced = before + ds
+            self._dist_raced += ds
             if self._dist_raced >= (self._laps + 1) * length:   # crossed the start line
                 line = (self._laps + 1) * length
                 t_cross = self._time - self.control_dt * (self._dist_raced - line) / ds

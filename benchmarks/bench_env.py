@@ -42,6 +42,38 @@ def steps_per_second(env, actions, steer_to_axis):
     return len(actions) / (time.perf_counter() - t0)
 
 
+def time_parts(steps, repeats):
+    """Median us per call of a training step's parts, on poses of a real drive."""
+    env = torcs_env.TorcsEnv()
+    _, info = env.reset(seed=0)
+    poses = []
+    for a in driver_actions(steps, 1):
+        a[0] += 0.5 * (info["angle"] - 0.5 * info["trackPos"])
+        _, _, terminated, truncated, info = env.step(a)
+        poses.append((*info["pose"], env._piece))
+        if terminated or truncated:
+            _, info = env.reset()
+    track, angles, car = env.track, env.angles_deg, env._car
+    xp, n_sub, dt = torcs_env.SCALAR_XP, env._n_sub, env.physics_dt
+    parts = {
+        f"car_advance ({n_sub} substeps)": lambda x, y, yaw, p: torcs_env.car_advance(
+            xp, car, 0.01, 0.5, 0.0, 1.0, torcs_env.ROLLING_RESISTANCE, dt, n_sub),
+        "Track.locate (hint)": lambda x, y, yaw, p: track.locate(x, y, hint=p),
+        "Track.rangefinders (hint)": lambda x, y, yaw, p: track.rangefinders(
+            x, y, yaw, angles, torcs_env.RANGE_MAX, hint=p),
+    }
+    out = {}
+    for name, f in parts.items():
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for pose in poses:
+                f(*pose)
+            times.append((time.perf_counter() - t0) / len(poses) * 1e6)
+        out[name] = statistics.median(times)
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=4000)
@@ -71,6 +103,9 @@ def main(argv=None):
         print(f"  {name:<24} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
     ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 train"]
     print(f"  train-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 5)")
+    print("where a training step's time goes (median us per call):")
+    for name, us in time_parts(min(args.steps, 2000), args.repeats).items():
+        print(f"  {name:<30} {us:7.1f}")
 
 
 if __name__ == "__main__":
