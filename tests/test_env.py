@@ -119,6 +119,28 @@ def test_env_reports_sliding_through_speed_y_and_grip_use():
     assert abs(info["speedY"]) > 10.0             # km/h sideways
 
 
+def test_off_the_tarmac_grip_is_lower_and_drag_higher():
+    def coast(grip, rolling):
+        car = E.CarState(XP, 0.0, 0.0, 0.0)
+        car.vx = 20.0
+        E.car_advance(XP, car, 0.0, 0.0, 0.0, grip, rolling, 0.02, 100)     # 2 s, pedals up
+        return car.vx, car.a_limit
+    v_on, limit_on = coast(1.0, E.ROLLING_RESISTANCE)
+    v_off, limit_off = coast(E.OFF_TRACK_GRIP, E.OFF_TRACK_ROLLING)
+    assert v_off < v_on - 1.5                     # ~2.4 m/s more speed lost in 2 s
+    assert limit_off == pytest.approx(E.OFF_TRACK_GRIP * limit_on, rel=0.02)
+    # the environment switches surface by trackPos (read once per action)
+    env = E.TorcsEnv()
+    env.reset(seed=0)
+    env.step([0.0, 0.5, 0.0])
+    assert env._on_track
+    for _ in range(100):
+        _, _, terminated, _, info = env.step([-0.5, 0.5, 0.0])
+        if terminated:
+            break
+    assert abs(info["trackPos"]) > 1 and not env._on_track
+
+
 def test_numpy_backend_steps_many_cars_like_the_scalar_one():
     """Compete mode can step all cars at once through NUMPY_XP: same physics, same numbers."""
     yaw = np.array([0.0, 1.0, -2.0])
@@ -358,6 +380,7 @@ def test_scripted_driver_laps_aalborg_and_laps_are_counted():
         if terminated or truncated:
             break
     assert truncated and not terminated and info["end_reason"] == "max_laps"
+    assert info["end_reason"] in E.END_REASONS
     assert info["lap"] == 1 and len(info["lap_times"]) == 1
     lap = info["lap_times"][0]
     assert (steps - 1) * 0.2 < lap <= steps * 0.2 + 1e-9       # crossing time within the step
