@@ -338,9 +338,8 @@ class Track:
         half = 0.5 * self.width
         self.left = self.centerline + half * self._normal
         self.right = self.centerline - half * self._normal
-        self.min_radius = min(min(seg.radius, seg.end_radius) for seg in segments
-                              if seg.kind != "str") if any(seg.kind != "str" for seg in segments) \
-            else math.inf
+        self.min_radius = min((min(seg.radius, seg.end_radius) for seg in segments
+                               if seg.kind != "str"), default=math.inf)
         if half >= self.min_radius:
             raise ValueError(f"{where}: half-width {half} m is not less than the tightest "
                              f"radius {self.min_radius} m; the edges would fold")
@@ -494,11 +493,12 @@ class Track:
         return self.locate(x, y, hint)[1:]
 
     def project_many(self, xs, ys):
-        """Vectorised ``project`` (no hint) for arrays of points: (s, offset, heading) arrays."""
-        idx, t, d = self._global_locate(xs, ys)
-        s = (self._s_ext[idx] + t * self._ds[idx]) % self.length
-        heading = _wrap(self._h_ext[idx] + t * (self._h_ext[idx + 1] - self._h_ext[idx]))
-        return s, d, heading
+        """``project`` for arrays of points: (s, offset, heading) arrays of their shape."""
+        xs, ys = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
+        out = np.array([self.locate(x, y)[1:] for x, y in zip(xs.ravel().tolist(),
+                                                              ys.ravel().tolist())])
+        out = out.reshape(xs.shape + (3,))
+        return out[..., 0], out[..., 1], out[..., 2]
 
     def _piece_at(self, s):
         s = np.mod(np.asarray(s, dtype=float), self.length)
@@ -510,6 +510,16 @@ class Track:
 
         Scalars give floats, arrays give arrays (broadcast together).
         """
+        if isinstance(s, (int, float)) and isinstance(offset, (int, float)):
+            s = s % self.length
+            i = min(bisect.bisect_right(self._s_list, s) - 1, len(self._cell_rows) - 1)
+            s0, s1 = self._s_list[i], self._s_list[i + 1]
+            t = (s - s0) / (s1 - s0)
+            cx, cy, dcx, dcy, nx, ny, dnx, dny, _, _ = self._cell_rows[i]
+            h0, h1 = self._h_list[i], self._h_list[i + 1]
+            heading = (h0 + t * (h1 - h0) + math.pi) % (2.0 * math.pi) - math.pi
+            return (cx + t * dcx + offset * (nx + t * dnx),
+                    cy + t * dcy + offset * (ny + t * dny), heading)
         i, t = self._piece_at(s)
         offset = np.asarray(offset, dtype=float)
         c, n = self.centerline[i], self._normal[i]

@@ -270,16 +270,20 @@ def test_project_inverts_point_at(aalborg):
         assert abs(ds) < 1e-6 and abs(d_k - d[k]) < 1e-6
         assert abs(math.remainder(h_k - h[k], 2 * math.pi)) < 1e-9
     # the walk from the previous step's piece, along a driven path (two laps, up to 1 m off
-    # the track), gives what the search over every piece gives
+    # the track), finds the same place
     path_s = np.linspace(0, 2 * aalborg.length, 3000)
-    px, py, _ = aalborg.point_at(path_s, 6.0 * np.sin(path_s / 40))
-    s_all, d_all, h_all = aalborg.project_many(px, py)
+    path_d = 6.0 * np.sin(path_s / 40)
+    px, py, _ = aalborg.point_at(path_s, path_d)
     for k in range(len(path_s)):
-        hint, s_k, d_k, h_k = aalborg.locate(px[k], py[k], hint=hint)
-        assert (s_k, d_k, h_k) == pytest.approx((s_all[k], d_all[k], h_all[k]), abs=1e-9)
-    s_many, d_many, _ = aalborg.project_many(x, y)
-    assert np.allclose(np.cos(2 * np.pi * (s_many - s) / aalborg.length), 1) \
-        and np.allclose(d_many, d)
+        hint, s_k, d_k, _ = aalborg.locate(px[k], py[k], hint=hint)
+        assert s_k == pytest.approx(path_s[k] % aalborg.length, abs=1e-6)
+        assert d_k == pytest.approx(path_d[k], abs=1e-6)
+    s_many, d_many, _ = aalborg.project_many(x.reshape(20, 25), y.reshape(20, 25))
+    assert s_many.shape == (20, 25)
+    assert np.allclose(np.cos(2 * np.pi * (s_many.ravel() - s) / aalborg.length), 1) \
+        and np.allclose(d_many.ravel(), d)
+    # the scalar and the array forms of point_at agree
+    assert aalborg.point_at(float(s[3]), float(d[3])) == pytest.approx((x[3], y[3], h[3]))
 
 
 def test_left_is_positive_offset(aalborg):
