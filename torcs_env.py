@@ -284,8 +284,8 @@ class Track:
             seg = _segment_from_xml(el, f"{path}: segment {el.get('name')!r}")
             if seg is not None:
                 segments.append(seg)
-        name = next((a.get("val") for a in root.iter("attstr")
-                     if a.get("name") == "name"), None) or path.stem
+        header = next((el for el in root.findall("section") if el.get("name") == "Header"), [])
+        name = next((a.get("val") for a in header if a.get("name") == "name"), None) or path.stem
         return cls(segments, width, name=name, source=str(path), **kwargs)
 
     def _build_centerline(self, segments, max_dtheta, max_ds, where):

@@ -169,6 +169,9 @@ def test_units_are_converted(tmp_path):
         tmp_path, square_xml(arc=str(math.pi / 2), arc_unit="rad").replace(' unit="rad"', ""),
         name="bare.xml"))
     assert bare.length == pytest.approx(metres.length)
+    # no width in "Main Track": TORCS's default, 15 m
+    assert Track.from_torcs_xml(write_track(tmp_path, square_xml(), width="",
+                                            name="nowidth.xml")).width == 15.0
 
 
 def test_small_gap_is_closed_and_recorded(tmp_path):
