@@ -405,37 +405,26 @@ class Track:
         d = ((qx - t * dcx) * mx + (qy - t * dcy) * my) / (mx * mx + my * my)
         return t, d
 
-    def _global_locate(self, xs, ys):
-        """Vectorised (piece, t, d) for arrays of points: over all pieces, smallest |d|."""
-        xs, ys = np.atleast_1d(xs).astype(float), np.atleast_1d(ys).astype(float)
+    def _search_all_pieces(self, x, y):
+        """(piece, t, d) of point (x, y) over every piece: the one with the smallest |d|."""
         c, n, dc, dn = self.centerline, self._normal, self._dc, self._dn
-        idx, ts, ds = (np.empty(xs.shape, np.intp), np.empty(xs.shape), np.empty(xs.shape))
-        chunk = max(1, 200_000 // len(c))
-        for lo in range(0, len(xs), chunk):
-            qx = xs[lo:lo + chunk, None] - c[:, 0]
-            qy = ys[lo:lo + chunk, None] - c[:, 1]
-            b = qx * dn[:, 1] - qy * dn[:, 0] + self._qk
-            cc = qx * n[:, 1] - qy * n[:, 0]
-            disc = b * b - 4.0 * self._qa * cc
-            root = np.sqrt(np.maximum(disc, 0.0))
-            den = np.where(b < 0.0, -b + root, -b - root)
-            den[(den == 0.0) | (disc < 0.0)] = np.nan
-            t = 2.0 * cc / den
-            mx, my = n[:, 0] + t * dn[:, 0], n[:, 1] + t * dn[:, 1]
-            d = ((qx - t * dc[:, 0]) * mx + (qy - t * dc[:, 1]) * my) / (mx * mx + my * my)
-            ok = (t >= -1e-9) & (t <= 1.0 + 1e-9)
-            score = np.where(ok, np.abs(d), np.inf)
-            best = np.argmin(score, axis=1)
-            rows = np.arange(len(best))
-            found = np.isfinite(score[rows, best])
-            # no piece contains the point (far off the track): fall back to the nearest vertex
-            nearest = np.argmin(qx * qx + qy * qy, axis=1)
-            best = np.where(found, best, nearest)
-            t_best = np.where(found, t[rows, best], 0.0)
-            d_best = np.where(found, d[rows, best],
-                              qx[rows, best] * n[best, 0] + qy[rows, best] * n[best, 1])
-            idx[lo:lo + chunk], ts[lo:lo + chunk], ds[lo:lo + chunk] = best, t_best, d_best
-        return idx, np.clip(ts, 0.0, 1.0), ds
+        qx, qy = x - c[:, 0], y - c[:, 1]
+        b = qx * dn[:, 1] - qy * dn[:, 0] + self._qk
+        cc = qx * n[:, 1] - qy * n[:, 0]
+        disc = b * b - 4.0 * self._qa * cc
+        root = np.sqrt(np.maximum(disc, 0.0))
+        den = np.where(b < 0.0, -b + root, -b - root)
+        den[(den == 0.0) | (disc < 0.0)] = np.nan
+        t = 2.0 * cc / den
+        mx, my = n[:, 0] + t * dn[:, 0], n[:, 1] + t * dn[:, 1]
+        d = ((qx - t * dc[:, 0]) * mx + (qy - t * dc[:, 1]) * my) / (mx * mx + my * my)
+        score = np.where((t >= -1e-9) & (t <= 1.0 + 1e-9), np.abs(d), np.inf)
+        i = int(np.argmin(score))
+        if score[i] < np.inf:
+            return i, min(max(float(t[i]), 0.0), 1.0), float(d[i])
+        # no piece holds the point (far off the track): the nearest vertex, offset along its normal
+        i = int(np.argmin(qx * qx + qy * qy))
+        return i, 0.0, float(qx[i] * n[i, 0] + qy[i] * n[i, 1])
 
     def locate(self, x, y, hint=None):
         """(piece index, s, offset, heading) of point (x, y); see ``project``.
@@ -471,8 +460,7 @@ class Track:
                     j = (i + (1 if t > 1.0 else -1)) % n_pieces
                 i = j
         if found is None:
-            idx, ts, ds = self._global_locate(x, y)
-            found = (int(idx[0]), float(ts[0]), float(ds[0]))
+            found = self._search_all_pieces(x, y)
         i, t, d = found
         s0, s1 = self._s_list[i], self._s_list[i + 1]
         h0, h1 = self._h_list[i], self._h_list[i + 1]
