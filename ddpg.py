@@ -95,8 +95,9 @@ class DDPGConfig:
     """Torch device. The speed work here targets the CPU."""
     num_threads: int = 0
     """If > 0, torch.set_num_threads(num_threads) at construction (a process-wide setting);
-    0 leaves torch's default (one thread per core). On the 2-core test machine two threads
-    make an update about 1.35 times faster than one (benchmarks/bench_ddpg.py)."""
+    0 leaves torch's default (one thread per core). On the 2-core test machine an update takes
+    9.8 ms with two threads and 13.5 ms with one, when nothing else runs
+    (benchmarks/bench_ddpg.py); with other busy processes one thread is the steadier choice."""
 
     def __post_init__(self):
         positive = ("buffer_size", "batch_size", "hidden1", "hidden2", "epsilon_decay_steps")
@@ -145,7 +146,6 @@ class Actor(nn.Module):
         self.register_buffer("low", low)
         self.register_buffer("range", high - low)
         self.register_buffer("gain", torch.where(symmetric, 2.0, 1.0))
-        self.register_buffer("tanh_head", symmetric)
         self.net = nn.Sequential(
             nn.Linear(obs_dim, hidden1), nn.ReLU(),
             nn.Linear(hidden1, hidden2), nn.ReLU(),

@@ -13,8 +13,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from ddpg import DDPG, Actor, Batch, Critic, DDPGConfig, FlatAdam, FlatParameters, \
-    ReplayBuffer  # noqa: E402
+from ddpg import DDPG, Batch, DDPGConfig, FlatAdam, FlatParameters, ReplayBuffer  # noqa: E402
 
 TORCS_BOX = gym.spaces.Box(np.array([-1, 0, 0], np.float32), np.array([1, 1, 1], np.float32))
 # One symmetric dimension (tanh head) and one asymmetric (sigmoid head).
