@@ -191,8 +191,9 @@ class FlatParameters:
 
     Autograd then accumulates each layer's gradient straight into ``grad``; Adam and the soft
     target update each touch a whole network in one operation.
-    Pitfall: anything that replaces a parameter tensor instead of writing into it (module.to(), assigning param.data, zero_grad(set_to_none=True),
-    copy.deepcopy, which clones each Parameter) breaks the views, so this is done after the
+    Pitfall: anything that replaces a parameter tensor instead of writing into it (module.to(),
+    assigning param.data, zero_grad(set_to_none=True), copy.deepcopy, which clones each
+    Parameter) breaks the views, so this is done after the
     module is on its device, gradients are cleared with ``zero_grad`` below, never set to None,
     and checkpoints go through state_dict, which copies into the existing tensors.
     """
