@@ -1,0 +1,72 @@
+"""train.py and plot.py end to end (§4.1-4.2): tiny runs in a temporary folder."""
+import csv
+
+import pytest
+
+import plot
+import train
+
+TINY = ["--episodes", "2", "--max-episode-steps", "40", "--eval-max-steps", "30",
+        "--seed", "3"]
+
+
+def rows_of(run_dir, drop=("wall_s",)):
+    with open(run_dir / "episodes.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(f)]
+
+
+def run(tmp_path, name, *extra):
+    run_dir = tmp_path / name
+    train.main(TINY + ["--run-dir", str(run_dir), *extra])
+    return run_dir
+
+
+def test_smoke_train_then_plot(tmp_path):
+    run_dir = run(tmp_path, "smoke")
+    for f in ("config.json", "episodes.csv", "evals.csv", "checkpoint.pt", "actor_best.pt",
+              "actor_last.pt", "summary.json", "summary.txt", "eval_alone.npz",
+              "eval_race.npz"):
+        assert (run_dir / f).is_file(), f
+    rows = rows_of(run_dir, drop=())
+    assert [r["episode"] for r in rows] == ["1", "2"]
+    assert list(rows[0]) == train.CSV_COLUMNS
+    assert int(rows[-1]["env_steps"]) == sum(int(r["steps"]) for r in rows)
+    assert all(0 < int(r["steps"]) <= 40 for r in rows)
+    plot.main([str(run_dir)])
+    for f in ("fig4_training.png", "fig3_track.png"):
+        assert (run_dir / f).stat().st_size > 10_000, f
+
+
+def test_seeded_runs_repeat_exactly(tmp_path):
+    assert rows_of(run(tmp_path, "a")) == rows_of(run(tmp_path, "b"))
+
+
+def test_resume_continues_steps_and_csv(tmp_path):
+    straight = rows_of(run(tmp_path, "straight", "--episodes", "4"))
+    part = run(tmp_path, "part")                                   # 2 episodes
+    train.main(["--resume", str(part), "--episodes", "4"])
+    resumed = rows_of(part)
+    assert [r["episode"] for r in resumed] == ["1", "2", "3", "4"]
+    # The checkpoint holds everything (networks, optimisers, buffer, noise and RNG state), so
+    # the resumed episodes are the ones an uninterrupted run drives, step for step.
+    assert resumed == straight
+
+
+def test_bad_flags_give_clear_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--episodes", "0"])
+    assert "--episodes must be positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="neither 'aalborg' nor"):
+        train.main(TINY + ["--track", str(tmp_path / "nope.xml"), "--run-dir", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="missing config.json"):
+        train.main(["--resume", str(tmp_path)])
+    with pytest.raises(SystemExit):
+        train.main(["--ddpg", "no_such_field=1"])
+    assert "FIELD one of" in capsys.readouterr().err
+
+
+def test_eval_rejects_a_corrupt_checkpoint(tmp_path):
+    bad = tmp_path / "actor.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(SystemExit, match="--eval"):
+        train.main(["--eval", str(bad), "--run-dir", str(tmp_path / "e")])
