@@ -1,16 +1,28 @@
-"""A stand-in for TORCS, the simulator of the paper's experiments (§3.3, "TORCS environment").
+"""A stand-in for TORCS, the simulator of the paper's experiments (§3.3 "TORCS environment", §4.2).
 
 The paper drives a car in TORCS through the SCR server, which needs a patched build, a display
 and a UDP link, runs in real time, and (§4.2) sometimes let a car sit stuck for 60000 steps.
 This file replaces it with a pure numpy simulator on TORCS's own track geometry, fast enough to
-train on a laptop CPU.
+train on a laptop CPU.  Its parts, in order:
 
-This part: the track. ``Track.aalborg()`` is TORCS 1.3.7's Aalborg main track (the paper's
-training track), built from its segment table; ``Track.from_torcs_xml(path)`` reads any TORCS
-track file. A track is a closed centreline polyline with its two edges, plus the queries the
-car and the sensors need: ``project`` (pose -> arc length, lateral offset, tangent heading),
-``point_at`` (the inverse) and ``rangefinders`` (exact ray / edge-polyline distances, the SCR
-``track`` sensor).
+- Track geometry: ``Track.aalborg()`` is TORCS 1.3.7's Aalborg main track (the paper's training
+  track), built from its segment table; ``Track.from_torcs_xml(path)`` reads any TORCS track
+  file.  A track is a closed centreline polyline with its two edges, plus the queries the car
+  and the sensors need: ``project`` / ``locate`` (pose -> arc length, lateral offset, tangent
+  heading), ``point_at`` (the inverse), ``curvature_at`` and ``rangefinders`` (exact ray /
+  edge-polyline distances, the SCR ``track`` sensor).
+- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-circle grip limit (downforce,
+  engine, gears, brakes, drag), ``car_advance``, written once for floats or numpy arrays.
+- Sensors: the reference implementation's 29-value observation (§3.3, Table 1) and SCR's
+  conventions.
+- Compete mode (§4.2: "9 other competitors", ours "ranking at 5 at beginning"): TORCS's
+  starting grid, scripted opponents (``ScriptedDrivers``: pure pursuit on lanes, speed profiles
+  from the grip limit, Gipps's safe following speed, lane changes to pass) in five skill
+  levels (``SKILLS``), contact between car rectangles (separating axes, an inelastic impulse,
+  TORCS-like damage) and SCR's 36-sector opponents sensor.
+- The environment: ``TorcsEnv``, a gymnasium environment in "train" mode (alone, as the paper
+  trains) or "compete" mode (among the computer-driven cars, as it evaluates), with eq. 10's
+  reward from reward.py, and a top-down renderer.
 """
 from __future__ import annotations
 
@@ -838,8 +850,9 @@ SCALAR_XP = _Namespace(
 )
 NUMPY_XP = _Namespace(
     sin=np.sin, cos=np.cos, tan=np.tan, sqrt=np.sqrt, atan2=np.arctan2,
-    minimum=np.minimum, maximum=np.maximum, clip=np.clip,
-    any=np.any,
+    minimum=np.minimum, maximum=np.maximum,
+    clip=lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi),    # np.clip costs 3x more
+    any=lambda a: a.any(),                       # np.any costs 3x more than the method
     table=np.asarray,                            # indexed by an int array: one entry per car
     interp=np.interp,
     first_gear=lambda like: np.ones(np.shape(like), dtype=np.int64),
@@ -903,6 +916,7 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     sqrt, cos, sin, atan2 = xp.sqrt, xp.cos, xp.sin, xp.atan2
     minimum, maximum, clip, interp, any_ = xp.minimum, xp.maximum, xp.clip, xp.interp, xp.any
     upshift, downshift, ratios = xp.table(UPSHIFT_MS), xp.table(DOWNSHIFT_MS), xp.table(_RATIO_TOTAL)
+    torque_rpm, torque_nm = xp.table(TORQUE_RPM), xp.table(TORQUE_NM)   # converted once, not per substep
     x, y, yaw, vx, vy, gear, wheelspin = car.x, car.y, car.yaw, car.vx, car.vy, car.gear, car.wheelspin
     inv_dt = 1.0 / dt
     drive_cmd = accel * _ACCEL_PER_NM
@@ -922,7 +936,7 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
         ratio = ratios[gear]
         rpm = (u + WHEELSPIN_S * wheelspin) * ratio * _RPM_PER_MS
         rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * (rpm_launch - IDLE_RPM)), REV_MAX)
-        a_drive = drive_cmd * interp(rpm, TORQUE_RPM, TORQUE_NM) * (rpm < REV_LIMIT) * ratio
+        a_drive = drive_cmd * interp(rpm, torque_rpm, torque_nm) * (rpm < REV_LIMIT) * ratio
         a_limit = mu_g + mu_down * u * u
         wheelspin = maximum(a_drive - a_limit * REAR_LOAD_SHARE, 0.0)
         u_free = u + (a_drive - wheelspin) * dt
@@ -1036,6 +1050,312 @@ def scaled_observation(angle, track, track_pos, speed_x, speed_y, speed_z, wheel
 
 
 # ---------------------------------------------------------------------------
+# Compete mode: starting grid, scripted opponents, contact between cars (§4.2)
+# ---------------------------------------------------------------------------
+# TORCS 1.3.7's starting grid (raceinit.cpp, initStartingGrid), with its defaults, which apply
+# on Aalborg (its file has no "Starting Grid" section): 2 columns; grid place i (0 = pole) is
+# 10 + 10 (i // 2) + 5 (i % 2) m behind the start line; the columns stand at 1/3 and 2/3 of the
+# width, the pole on the side of the inside of the first turn.
+GRID_COLUMNS, GRID_TO_START_M, GRID_ROW_M, GRID_STAGGER_M = 2, 10.0, 10.0, 5.0
+
+
+def starting_grid(track, n_cars):
+    """(metres behind the start line, offset + left) of each grid place, pole first."""
+    first_turn = next((seg.kind for seg in track.segments if seg.kind != "str"), "rgt")
+    i = np.arange(n_cars)
+    column = i % GRID_COLUMNS
+    behind = GRID_TO_START_M + (i // GRID_COLUMNS) * GRID_ROW_M + column * GRID_STAGGER_M
+    from_pole_side = track.width * (column + 1) / (GRID_COLUMNS + 1)
+    to_right = from_pole_side if first_turn == "rgt" else track.width - from_pole_side
+    return behind, to_right - 0.5 * track.width
+
+
+class DriverSkill(NamedTuple):
+    """One skill level of the scripted opponents (see ``ScriptedDrivers``).
+
+    grip: the fraction of the tyres' grip (friction circle with downforce) the driver dares to
+    use in corners; it sets the speed profile v(s) = sqrt(grip mu g / (|kappa| - grip mu D)).
+    brake: the fraction of the grip it brakes with before corners (the profile's backward pass).
+    top_kmh: the highest speed it dares anywhere (on the straights).
+    reaction_s: its reaction time in Gipps's safe following speed behind a slower car.
+    lane: its preferred line, as an index into the lanes across the track (0 = rightmost).
+    """
+
+    name: str
+    grip: float
+    brake: float
+    top_kmh: float
+    reaction_s: float
+    lane: int
+
+
+N_LANES = 5                  # lines across the track a driver chooses between
+LANE_EDGE_M = 1.6            # the outer lanes' distance from the edges (a car is 1.94 m wide)
+SKILLS = (   # name, grip, brake, top km/h, reaction s, lane; lap times: benchmarks/opponents.py
+    DriverSkill("pro", 1.00, 0.80, 330.0, 0.30, 2),
+    DriverSkill("semi-pro", 0.88, 0.70, 250.0, 0.40, 2),
+    DriverSkill("amateur", 0.76, 0.60, 210.0, 0.50, 3),
+    DriverSkill("rookie", 0.62, 0.50, 180.0, 0.60, 1),
+    DriverSkill("novice", 0.50, 0.40, 150.0, 0.80, 2),
+)
+SKILL_NAMES = tuple(skill.name for skill in SKILLS)
+PROFILE_DS = 1.0             # m, resolution of the speed profiles
+# The look-ahead: a pure-pursuit point PURSUIT_M + PURSUIT_S * speed ahead along the lane.
+PURSUIT_M, PURSUIT_S = 5.0, 0.45
+# Traffic: cars within SIDE_M along the track count as alongside (a lane change is blocked);
+# cars within LOOK_M + LOOK_S * speed ahead count for lane choice; a driver keeps FOLLOW_M of
+# bumper-to-bumper gap behind the car it follows.  Lanes cost LANE_COST per metre away from
+# the preferred lane, and the current lane is worth STAY_M of free road (no dithering).
+SIDE_M, LOOK_M, LOOK_S, FOLLOW_M = CAR_LENGTH + 2.0, 30.0, 2.0, 3.0
+LANE_COST, STAY_M, CLEAR_M = 4.0, 3.0, 0.8
+MIRROR_S = 2.0               # a faster car behind counts as alongside this many s before it is
+THROTTLE_GAIN = 0.5          # throttle per m/s below the target speed
+CREEP_MS = 2.0               # speed at which a driver held up behind a stopped car edges out
+CREEP_ROOM_M = 0.5           # the bumper gap it keeps while edging out
+_TURN_RADIUS = WHEELBASE / math.tan(STEER_LOCK)               # 6.9 m at full lock
+
+
+def default_field(n):
+    """Skill names of n opponents spread over the levels, fastest first."""
+    return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
+
+
+def speed_profiles(track, grips, brakes, tops, offsets):
+    """Target speeds (m/s) on lines at fixed offsets: array (len(grips), len(offsets), bins).
+
+    Line curvature kappa / (1 - kappa d) at offset d from the axis; the corner speed is where
+    grip * mu * (g + D v^2) = v^2 |kappa| (the grip limit with downforce D), capped at
+    ``tops`` (m/s); a backward pass, twice around the loop, lowers each bin to what braking at
+    brake * mu * (g + D v^2) can reach before the next bin.
+    """
+    n = int(math.ceil(track.length / PROFILE_DS))
+    s = np.arange(n) * PROFILE_DS
+    kappa = track.curvature_at(np.stack((s, s + PROFILE_DS)))                  # bin ends
+    grips, brakes = np.asarray(grips, float)[:, None, None], np.asarray(brakes, float)
+    line = np.abs(kappa[:, None, :] / (1.0 - kappa[:, None, :] * np.asarray(offsets)[:, None]))
+    line = line.max(axis=0)[None]                                              # (1, lanes, n)
+    down = grips * TYRE_MU * DOWNFORCE_PER_MASS
+    with np.errstate(divide="ignore"):
+        v2 = np.where(line > down, grips * TYRE_MU * G / (line - down), np.inf)
+    v2 = np.minimum(v2, np.asarray(tops, float)[:, None, None] ** 2).reshape(-1, n)
+    decel = np.repeat(brakes, len(offsets)) * TYRE_MU
+    for i in list(range(n - 1, -1, -1)) * 2:
+        nxt = v2[:, (i + 1) % n]
+        v2[:, i] = np.minimum(v2[:, i], nxt + 2.0 * PROFILE_DS * decel * (G + DOWNFORCE_PER_MASS
+                                                                          * nxt))
+    return np.sqrt(v2).reshape(len(grips), len(offsets), n)
+
+
+@functools.lru_cache(maxsize=4)
+def _skill_profiles(track):
+    """(lane offsets, speed profiles of every skill level on every lane), once per track."""
+    half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
+    lanes = np.linspace(-half, half, N_LANES)
+    table = speed_profiles(track, [k.grip for k in SKILLS], [k.brake for k in SKILLS],
+                           [k.top_kmh / MS_TO_KMH for k in SKILLS], lanes)
+    table.flags.writeable = False
+    return lanes, table
+
+
+class ScriptedDrivers:
+    """The computer-driven cars of compete mode: one vectorised driver per opponent.
+
+    Each control step, for every driver at once:
+
+    1. Line: N_LANES lanes across the track.  For each lane, the free road ahead is the
+       distance to the nearest car in the corridor between the driver's offset and that lane
+       which is not pulling away (slower than the driver + 1 m/s); a lane with a car alongside
+       in the band it would sweep (within SIDE_M along the track, or a faster car behind
+       that would be there within MIRROR_S) cannot be taken.  The driver takes the
+       lane with the most free road, less LANE_COST per metre from its preferred lane, plus
+       STAY_M for the lane it is in: it pulls out to pass a slower or stopped car and goes
+       back to its line afterwards.
+    2. Speed: the skill's speed profile on that lane, read where the car will be at the end of
+       the action, and, behind the nearest car in its path, Gipps's safe speed: the speed v
+       from which reacting for T and braking at b stops within the gap plus the leader's own
+       stopping distance at its hardest braking b_lead (the grip limit),
+       v = -b T + sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2), b and T the skill's
+       braking and reaction time: it can stop behind a car that stops however hard, so it
+       never drives into one on purpose.
+    3. Controls: pure pursuit of the lane's point PURSUIT_M + PURSUIT_S * speed ahead (from the
+       rear axle: steer = atan(2 L y / l^2) / lock); throttle in proportion to the speed
+       deficit; brake for the deceleration that reaches the target speed within the action.
+    """
+
+    def __init__(self, track, skills, control_dt):
+        self.track, self.control_dt = track, control_dt
+        self.skills = tuple(skills)
+        self.lanes, table = _skill_profiles(track)
+        self.profile = table[[SKILLS.index(k) for k in self.skills]]      # (drivers, lanes, n)
+        self.n_bins = self.profile.shape[-1]
+        self.pref = np.array([min(k.lane, N_LANES - 1) for k in self.skills])
+        self.reaction = np.array([k.reaction_s for k in self.skills])
+        self.decel = np.array([k.brake * TYRE_MU * G for k in self.skills])
+        self.lane = self.pref.copy()
+
+    def reset(self, offsets):
+        """Start each driver in the lane nearest its grid place."""
+        self.lane = np.abs(offsets[:, None] - self.lanes[None, :]).argmin(axis=1)
+
+    def act(self, me, s, offset, v_along, half_across, x, y, yaw):
+        """(steer, accel, brake) arrays for the drivers of cars ``me`` (indices into the rest).
+
+        Arrays over all cars: s and offset (of the CG), v_along (speed along the track, m/s),
+        half_across (half the car's extent across the track); x, y, yaw of the drivers' rear
+        axles.
+        """
+        n_drv = len(me)
+        length = self.track.length
+        s_me, d_me, v_me = s[me], offset[me], v_along[me]
+        ahead = (s[None, :] - s_me[:, None] + 0.5 * length) % length - 0.5 * length   # (D, N)
+        ahead[np.arange(n_drv), me] = np.nan                                # not oneself
+        # Where the driver will be across the track when it reaches each car, heading for each
+        # lane: it moves over in about a pursuit distance (plus 4 m) of bumper-to-bumper road.
+        look = PURSUIT_M + PURSUIT_S * np.abs(v_me)
+        along = ahead[:, None, :]                                                  # (D, 1, N)
+        frac = np.clip((along - CAR_LENGTH) / (look + 4.0)[:, None, None], 0.0, 1.0)
+        lanes = self.lanes[None, :, None]
+        d_then = d_me[:, None, None] + (lanes - d_me[:, None, None]) * frac        # (D, L, N)
+        reach = half_across + (0.5 * CAR_WIDTH + CLEAR_M)           # both half widths + margin
+        in_path = np.abs(offset - d_then) < reach                                  # (D, L, N)
+        # alongside: in the band swept on the way to the lane, but not in our own band
+        own = (np.abs(offset - d_me[:, None]) < reach)[:, None, :]
+        swept = ((offset > np.minimum(d_me[:, None, None], lanes) - reach)
+                 & (offset < np.maximum(d_me[:, None, None], lanes) + reach))
+        closing_in = np.maximum(v_along - v_me[:, None], 0.0)[:, None, :]       # from behind
+        # a car overlapping ours along the track and in our band blocks the lanes on its side
+        toward = (np.abs(along) < CAR_LENGTH + 1.0) & (
+            np.sign(offset - d_me[:, None])[:, None, :] == np.sign(lanes - d_me[:, None, None]))
+        beside = (swept & (~own | toward) & (along < SIDE_M)
+                  & (along > -SIDE_M - MIRROR_S * closing_in)).any(axis=2)
+        horizon = (LOOK_M + LOOK_S * v_me)[:, None]
+        in_lane = np.abs(offset - lanes) < reach                                   # (D, L, N)
+        # a slower car in the lane, or on the way to it (unless at a standstill: then the way
+        # out is the creep below)
+        moving = (v_me >= CREEP_MS)[:, None, None]
+        blocking = ((in_lane | (in_path & moving)) & (along > 0.0)
+                    & (v_along < v_me[:, None] + 1.0)[:, None, :])
+        free = np.minimum(np.where(blocking, along, np.inf).min(axis=2), horizon)
+        lane_ids = np.arange(N_LANES)
+        score = (free - LANE_COST * np.abs(self.lanes[None, :] - self.lanes[self.pref][:, None])
+                 + STAY_M * (lane_ids[None, :] == self.lane[:, None]))
+        rows = np.arange(n_drv)
+        score[beside] = -np.inf
+        best = score.argmax(axis=1)
+        # boxed in: hold the present line (the profile of the nearest lane) until a lane frees
+        hold = ~np.isfinite(score[rows, best])
+        nearest = np.abs(d_me[:, None] - self.lanes[None, :]).argmin(axis=1)
+        self.lane = np.where(hold, nearest, best)
+        # the car to follow: nearest ahead in the chosen corridor, whatever its speed
+        lead_along = np.where(in_path[rows, self.lane] & (ahead > 0.0), ahead, np.inf)
+        lead = lead_along.argmin(axis=1)
+        gap = lead_along[rows, lead] - CAR_LENGTH - FOLLOW_M
+        b, react = self.decel, self.reaction
+        v_lead = np.maximum(v_along[lead], 0.0)
+        b_lead = TYRE_MU * (G + DOWNFORCE_PER_MASS * v_lead ** 2)  # the hardest it can stop
+        v_safe = -b * react + np.sqrt((b * react) ** 2 + 2.0 * b * np.maximum(gap, 0.0)
+                                      + b / b_lead * v_lead ** 2)
+        bins = ((s_me + np.maximum(v_me, 0.0) * self.control_dt) / PROFILE_DS).astype(np.intp)
+        v_target = self.profile[rows, self.lane, bins % self.n_bins]
+        v_target = np.where(np.isfinite(gap), np.minimum(v_target, v_safe), v_target)
+        # Held up at a standstill behind a car, with a lane clear of it: creep out at full lock
+        # if there is the room to get by (at full lock the nose moves across by about
+        # room^2 / (2 R), R the turning radius), else wait.
+        target_d = np.where(hold, d_me, self.lanes[self.lane])
+        lane_clear = np.abs(offset[lead] - target_d) >= reach[lead]
+        room = np.maximum(gap + FOLLOW_M - CREEP_ROOM_M, 0.0)
+        across = np.maximum(reach[lead] - CLEAR_M - np.abs(offset[lead] - d_me), 0.0)
+        creep = (lane_clear & (v_me < CREEP_MS) & np.isfinite(gap)
+                 & (room * room >= 2.0 * _TURN_RADIUS * across))
+        v_target = np.where(creep, np.maximum(v_target, CREEP_MS), v_target)
+        # pure pursuit from the rear axle
+        px, py, _ = self.track.point_at(s_me + look, target_d)
+        dx, dy = px - x, py - y
+        cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
+        fwd, left = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
+        steer = np.arctan(2.0 * WHEELBASE * left / (fwd * fwd + left * left)) / STEER_LOCK
+        steer = np.where(creep, np.sign(target_d - d_me), steer)
+        accel = (v_target - v_me) * THROTTLE_GAIN
+        brake = (v_me - v_target) / (self.control_dt * BRAKE_DECEL)
+        return (np.clip(steer, -1.0, 1.0), np.clip(accel, 0.0, 1.0), np.clip(brake, 0.0, 1.0))
+
+
+# Contact.  A car is a CAR_LENGTH x CAR_WIDTH rectangle centred on its CG.  The broad phase
+# uses circles about the rear axle (the reference point, whose velocity the state holds) that
+# hold the whole rectangle; the narrow phase is the separating-axis test.
+_HALF_L, _HALF_W = 0.5 * CAR_LENGTH, 0.5 * CAR_WIDTH
+AXLE_RADIUS = math.hypot(CG_TO_REAR + _HALF_L, _HALF_W)      # 3.80 m: rear axle to a front corner
+CG_RADIUS = math.hypot(_HALF_L, _HALF_W)                      # 2.46 m: CG to a corner
+RESTITUTION = 0.1            # of the closing speed along the contact normal (nearly inelastic)
+# Damage points per N s of impulse, TORCS-like (its car-car rule is of this form): a 10 m/s
+# rear-end costs each car about 630 points.
+DAMAGE_PER_NS = 0.1
+CONTACT_SLOP_M = 1e-3        # cars pushed apart are left this far apart
+CONTACT_HOLD_M = 0.05        # a contact lasts while the cars stay closer than this
+
+
+def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
+    """Separating-axis test for two car rectangles centred at (xa, ya) and (xb, yb).
+
+    Returns (depth, nx, ny): the smallest overlap of the two projections over the 4 axes (the
+    cars' length and width directions), in m, and that axis as a unit normal pointing from a to
+    b.  depth > 0 exactly when the rectangles overlap; pushing them depth apart along the
+    normal separates them.
+    """
+    ca, sa, cb, sb = math.cos(yawa), math.sin(yawa), math.cos(yawb), math.sin(yawb)
+    tx, ty = xb - xa, yb - ya
+    best = (math.inf, 0.0, 0.0)
+    for ux, uy in ((ca, sa), (-sa, ca), (cb, sb), (-sb, cb)):
+        reach = (_HALF_L * (abs(ux * ca + uy * sa) + abs(ux * cb + uy * sb))
+                 + _HALF_W * (abs(uy * ca - ux * sa) + abs(uy * cb - ux * sb)))
+        along = ux * tx + uy * ty
+        overlap = reach - abs(along)
+        if overlap < best[0]:
+            best = (overlap, ux, uy) if along >= 0.0 else (overlap, -ux, -uy)
+    return best
+
+
+def _cg_pose(car):
+    """(x, y, yaw) of a scalar car's CG, the centre of its rectangle."""
+    return (car.x + CG_TO_REAR * math.cos(car.yaw), car.y + CG_TO_REAR * math.sin(car.yaw),
+            car.yaw)
+
+
+def opponents_sensor(x, y, yaw, xs, ys):
+    """SCR's 36-sector opponents sensor: nearest other car's centre distance per sector (m).
+
+    As the SCR server computes it: the angle of each car seen from ours is measured from our
+    heading CLOCKWISE (positive to the right, unlike the rangefinder angles here), wrapped to
+    [-180, 180); sector k holds [-180 + 10 k, -170 + 10 k); cars at OPPONENT_NONE or farther are
+    not seen, and an empty sector reads OPPONENT_NONE.
+    """
+    dx, dy = xs - x, ys - y
+    dist = np.hypot(dx, dy)
+    clockwise = np.degrees(yaw - np.arctan2(dy, dx))
+    sector = (((clockwise + 180.0) % 360.0) // (360.0 / OPPONENT_SECTORS)).astype(np.intp)
+    out = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
+    seen = (dist < OPPONENT_NONE) & (dist > 0.0)
+    np.minimum.at(out, np.minimum(sector[seen], OPPONENT_SECTORS - 1), dist[seen])
+    return out
+
+
+def _rays_to_cars(x, y, yaw, angles_deg, ranges, xs, ys, yaws):
+    """Rangefinder distances shortened to the nearest side of any car rectangle they meet."""
+    a = yaw + np.radians(angles_deg)
+    dx, dy = np.cos(a), np.sin(a)
+    c, s = np.cos(yaws), np.sin(yaws)
+    corner_x = xs + np.outer((1, 1, -1, -1), c * _HALF_L) - np.outer((1, -1, -1, 1), s * _HALF_W)
+    corner_y = ys + np.outer((1, 1, -1, -1), s * _HALF_L) + np.outer((1, -1, -1, 1), c * _HALF_W)
+    start = np.column_stack((corner_x.ravel(), corner_y.ravel()))        # 4 sides per car
+    end_x, end_y = np.roll(corner_x, -1, axis=0).ravel(), np.roll(corner_y, -1, axis=0).ravel()
+    side = np.column_stack((end_x, end_y)) - start
+    n_rays, n_sides = len(a), len(start)
+    hits = _ray_hits(x, y, np.repeat(dx, n_sides), np.repeat(dy, n_sides),
+                     np.tile(start, (n_rays, 1)), np.tile(side, (n_rays, 1)), RANGE_MAX)
+    return np.minimum(ranges, hits.reshape(n_rays, n_sides).min(axis=1))
+
+
+# ---------------------------------------------------------------------------
 # The environment
 # ---------------------------------------------------------------------------
 END_REASONS = ("off_track", "backwards", "no_progress", "max_steps", "max_laps")
@@ -1064,9 +1384,10 @@ class TorcsEnv(gym.Env):
     """TORCS-like racing on a real TORCS track (paper §3.3, §4.2), as a gymnasium environment.
 
     One car1-trb1 (kinematic bicycle with a friction-circle grip limit, see ``car_advance``)
-    drives alone ("train" mode).  Each action is held for ``control_dt`` seconds (0.2 s, the
-    rate of the TORCS build the reference implementation used), simulated in substeps of at
-    most ``physics_dt`` (0.02 s).
+    drives alone ("train" mode) or among ``n_opponents`` computer-driven ones ("compete" mode,
+    below).  Each action is held for ``control_dt`` seconds (0.2 s, the rate of the TORCS build
+    the reference implementation used), simulated in substeps of at most ``physics_dt``
+    (0.02 s).
 
     ## Action space
     ``Box(low=[-1, 0, 0], high=[1, 1, 1], float32)``, the reference's order:
@@ -1097,7 +1418,10 @@ class TorcsEnv(gym.Env):
 
     ## Reward
     Eq. 10 from ``reward.py`` with Vx = speedX in m/s (``reward_kwargs`` sets alpha, beta,
-    gamma, literal_sin).  ``info["reward_terms"]`` holds each of its terms.
+    gamma, literal_sin).  ``info["reward_terms"]`` holds each of its terms.  In compete mode,
+    ``damage_penalty=True`` gives the reference implementation's -1 instead on a step where our
+    damage rose; off by default, since the paper's reward is eq. 10 alone and its agent never
+    trained among other cars.
 
     ## Episode end
     terminated (a true end, no bootstrapping): ``off_track`` (|trackPos| > 1), ``backwards``
@@ -1106,15 +1430,41 @@ class TorcsEnv(gym.Env):
     the paper's), ``max_laps``.  ``info["end_reason"]`` names it.
 
     ## Starting state
-    On the start line (s = 0), on the axis, at rest, heading along the track, first gear.  The
-    start is deterministic; ``reset(seed=...)`` seeds ``np_random`` for API completeness.
+    Training mode: on the start line (s = 0), on the axis, at rest, heading along the track,
+    first gear; deterministic.  Compete mode: on the starting grid, behind the line (below).
 
     ## Info
     Raw SCR readings in physical units (angle, track, trackPos, speedX/Y/Z in km/h,
     wheelSpinVel, rpm, gear, distRaced, distFromStart, lap (completed laps), curLapTime,
     lastLapTime, racePos, opponents (36 sectors, m), damage), ``pose`` (x, y, yaw of the CG),
     ``reward_terms``, ``lap_times``, ``grip_use`` (the largest tyre acceleration / grip limit of
-    the step's substeps, 1 = sliding) and, at the end, ``end_reason``.
+    the step's substeps, 1 = sliding) and, at the end, ``end_reason``.  In training mode
+    racePos is 1, every opponents sector 200 and damage 0.
+
+    ## Compete mode
+    ``TorcsEnv(mode="compete", n_opponents=9, start_position=5, opponent_skills=None,
+    opponents_see=False, damage_penalty=False, grid_jitter_m=0.2)`` (keywords only; passing
+    any of them in training mode is an error):
+
+    | option | meaning |
+    |---|---|
+    | n_opponents | computer-driven cars (§4.2: 9) |
+    | start_position | our grid place, 1 = pole (§4.2: 5th, so 4 cars start ahead) |
+    | opponent_skills | their skill names (``SKILL_NAMES``); default 2 pro, 2 semi-pro, 2 amateur, 2 rookie, 1 novice |
+    | opponents_see | rangefinders also stop at other cars (SCR's see track edges only: False) |
+    | damage_penalty | the reference's reward -1 when our damage rose |
+    | grid_jitter_m | opponents' grid places jittered by up to this, along and across |
+
+    The grid is TORCS's (``starting_grid``); ``reset(seed)`` shuffles which skill stands on
+    which of the opponents' places (``self.opponent_skills``, in the order of
+    ``opponent_poses``) and jitters them.  Race distance = laps * length + distFromStart,
+    negative on the grid until the car first crosses the line, which starts lap 1 (lap counts
+    completed laps); racePos is 1 + the number of opponents with a larger race distance.
+    Contact: ``rectangle_overlap``, ``_safe_time``, ``_contact``.  Extra info keys:
+    ``opponent_poses`` ((n, 3): x, y, yaw of each opponent's CG), ``race_distances`` ((n + 1,):
+    ours first, then the opponents in that order), ``collisions`` (contact events of ours so
+    far, one per contact that begins).  Opponents never end the episode; ours ends as in
+    training mode (lap and max_laps count our laps).  ``opponent_lap_times`` lists their laps.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
@@ -1122,13 +1472,15 @@ class TorcsEnv(gym.Env):
     def __init__(self, track=None, mode="train", *, control_dt=0.2, physics_dt=0.02,
                  max_steps=60000, max_laps=None, rangefinder_angles="reference",
                  reward_kwargs=None, no_progress_window_s=10.0, no_progress_kmh=5.0,
-                 render_mode=None, render_view="track", render_size=600):
-        if mode == "compete":
-            raise NotImplementedError("compete mode (9 computer-driven cars) is not written yet")
-        if mode != "train":
+                 render_mode=None, render_view="track", render_size=600,
+                 n_opponents=None, start_position=None, opponent_skills=None,
+                 opponents_see=None, damage_penalty=None, grid_jitter_m=None):
+        if mode not in ("train", "compete"):
             raise ValueError(f"mode must be 'train' or 'compete', got {mode!r}")
         self.track = self._load_track(track)
         self.mode = mode
+        self._init_compete(n_opponents, start_position, opponent_skills, opponents_see,
+                           damage_penalty, grid_jitter_m)
         for name, v in (("control_dt", control_dt), ("physics_dt", physics_dt),
                         ("no_progress_window_s", no_progress_window_s)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -1173,6 +1525,41 @@ class TorcsEnv(gym.Env):
         self._car = None
         self._renderer = None
 
+    def _init_compete(self, n_opponents, start_position, opponent_skills, opponents_see,
+                      damage_penalty, grid_jitter_m):
+        """Check and store compete mode's options (all None, and unused, in training mode)."""
+        options = dict(n_opponents=n_opponents, start_position=start_position,
+                       opponent_skills=opponent_skills, opponents_see=opponents_see,
+                       damage_penalty=damage_penalty, grid_jitter_m=grid_jitter_m)
+        self._field = None
+        if self.mode == "train":
+            given = [k for k, v in options.items() if v is not None]
+            if given:
+                raise ValueError(f"{', '.join(given)}: compete-mode options, but mode='train'")
+            return
+        n = 9 if n_opponents is None else n_opponents
+        if not (isinstance(n, (int, np.integer)) and 1 <= n <= 39):
+            raise ValueError(f"n_opponents must be an integer in [1, 39], got {n_opponents!r}")
+        start = 5 if start_position is None else start_position
+        if not (isinstance(start, (int, np.integer)) and 1 <= start <= n + 1):
+            raise ValueError(f"start_position must be an integer in [1, {n + 1}] (grid places "
+                             f"of {n} opponents and ours), got {start_position!r}")
+        names = default_field(n) if opponent_skills is None else tuple(opponent_skills)
+        unknown = [k for k in names if k not in SKILL_NAMES]
+        if len(names) != n or unknown:
+            raise ValueError(f"opponent_skills must be {n} names from {list(SKILL_NAMES)}, got "
+                             f"{opponent_skills!r}")
+        jitter = 0.2 if grid_jitter_m is None else grid_jitter_m
+        if not (isinstance(jitter, (int, float)) and 0 <= jitter <= 1.0):
+            raise ValueError(f"grid_jitter_m must be a number in [0, 1] m, got {grid_jitter_m!r}")
+        self.n_opponents, self.start_position = int(n), int(start)
+        self.opponent_skill_names = names        # this order is shuffled by reset(seed)
+        self.opponents_see, self.damage_penalty = bool(opponents_see), bool(damage_penalty)
+        self.grid_jitter_m = float(jitter)
+        self._skill_of = {k.name: k for k in SKILLS}
+        self._grid_behind, self._grid_offset = starting_grid(self.track, n + 1)
+        self._pairs = np.triu_indices(n + 1, k=1)
+
     @staticmethod
     def _load_track(track):
         if track is None:
@@ -1189,8 +1576,6 @@ class TorcsEnv(gym.Env):
         super().reset(seed=seed)
         if options:
             raise ValueError(f"reset: no options are supported, got {options!r}")
-        x0, y0, heading0 = self.track.point_at(0.0, 0.0)
-        self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
         self._time = 0.0
         self._steps = 0
         self._dist_raced = 0.0
@@ -1202,6 +1587,13 @@ class TorcsEnv(gym.Env):
         self._progress = [0.0] * (self._window + 1)     # distRaced ring over the window
         self._on_track = True
         self._end_reason = None
+        if self.mode == "compete":
+            self._reset_field()
+        else:
+            x0, y0, heading0 = self.track.point_at(0.0, 0.0)
+            self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
+            self._start_s = 0.0                 # race distance at the start: on the line
+            self._crossed = True
         obs, info = self._observe(0.0, 0.0)
         if self.render_mode == "human":
             self.render()
@@ -1212,14 +1604,21 @@ class TorcsEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         steer, accel, brake = self._checked_action(action)
         # the surface under the car is read once per action, from the last observation
-        grip, rolling = ((1.0, ROLLING_RESISTANCE) if self._on_track
-                         else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING))
-        grip_use = car_advance(SCALAR_XP, self._car, math.tan(steer * STEER_LOCK), accel, brake,
-                               grip, rolling, self.physics_dt, self._n_sub)
+        if self._field is None:
+            grip, rolling = ((1.0, ROLLING_RESISTANCE) if self._on_track
+                             else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING))
+            grip_use = car_advance(SCALAR_XP, self._car, math.tan(steer * STEER_LOCK), accel,
+                                   brake, grip, rolling, self.physics_dt, self._n_sub)
+        else:
+            grip_use = self._advance_field(steer, accel, brake)
         self._time += self.control_dt
         self._steps += 1
         obs, info = self._observe(steer, grip_use)
         r = float(sum(info["reward_terms"].values()))     # eq. 10's terms, summed (reward.py)
+        if self._field is not None and self.damage_penalty and info["damage"] > self._damage_seen:
+            r = -1.0                                  # the reference's rule when damage rose
+        if self._field is not None:
+            self._damage_seen = info["damage"]
         terminated, truncated = self._episode_end(info)
         if self.render_mode == "human":
             self.render()
@@ -1232,7 +1631,10 @@ class TorcsEnv(gym.Env):
             return None
         if self._renderer is None:
             self._renderer = TopDownRenderer(self.track, self.render_size, self.render_view)
-        frame = self._renderer.draw([self._last_pose], self._last_rays)
+        poses = [self._last_pose]
+        if self._field is not None:
+            poses += [tuple(p) for p in self._field["poses"][1:].tolist()]
+        frame = self._renderer.draw(poses, self._last_rays)
         if self.render_mode == "rgb_array":
             return frame
         self._renderer.show(frame)
@@ -1272,6 +1674,8 @@ class TorcsEnv(gym.Env):
         else:
             ranges = np.full(N_RANGEFINDERS, -1.0)           # SCR's reading off the track
         self._advance_progress(s)
+        if self._field is not None:
+            ranges = self._observe_field(x, y, yaw, s, offset, heading, speed_x, ranges)
         self._last_pose, self._last_rays = (x, y, yaw), (ranges, self.angles_deg)
         kmh_x, kmh_y = speed_x * MS_TO_KMH, speed_y * MS_TO_KMH
         terms = eq10.reward_terms(speed_x, angle, track_pos, **self.reward_kwargs)
@@ -1290,6 +1694,8 @@ class TorcsEnv(gym.Env):
             "reward_terms": {k: float(v) for k, v in terms.items()},
             "grip_use": grip_use,
         }
+        if self._field is not None:
+            info.update(self._field_info())
         return obs, info
 
     def _advance_progress(self, s):
@@ -1298,12 +1704,18 @@ class TorcsEnv(gym.Env):
         if self._s is not None:
             ds = (s - self._s + 0.5 * length) % length - 0.5 * length
             self._dist_raced += ds
-            if self._dist_raced >= (self._laps + 1) * length:   # crossed the start line
-                line = (self._laps + 1) * length
-                t_cross = self._time - self.control_dt * (self._dist_raced - line) / ds
-                self._lap_times.append(t_cross - self._lap_start)
+            # the start line lies at race distance 0, L, 2 L ...; on a grid behind the line
+            # (compete mode) the first crossing starts lap 1 and completes none
+            race = self._dist_raced + self._start_s
+            if race >= (self._laps + 1) * length or (self._start_s < 0.0 and race >= 0.0
+                                                      and not self._crossed):
+                line = (self._laps + 1) * length if self._crossed else 0.0
+                t_cross = self._time - self.control_dt * (race - line) / ds
+                if self._crossed:
+                    self._lap_times.append(t_cross - self._lap_start)
+                    self._laps += 1
                 self._lap_start = t_cross
-                self._laps += 1
+                self._crossed = True
         self._s = s
         self._progress[self._steps % len(self._progress)] = self._dist_raced
 
@@ -1328,6 +1740,219 @@ class TorcsEnv(gym.Env):
         if reason is not None:
             info["end_reason"] = reason
         return terminated, truncated
+
+    # -- compete mode: the field of cars ---------------------------------------------------
+    # Every car is a scalar CarState advanced by car_advance(SCALAR_XP, ...), the very code of
+    # training mode: for 10 cars that is 2.4x cheaper than one NUMPY_XP call over all of them
+    # (numpy pays ~1 us per operation whatever the array size; the substep has ~95).
+    def _reset_field(self):
+        """Ours and the opponents on the starting grid, at rest; opponents' skills shuffled."""
+        n, rng, length = self.n_opponents + 1, self.np_random, self.track.length
+        names = [self.opponent_skill_names[k] for k in rng.permutation(self.n_opponents)]
+        self.opponent_skills = tuple(names)             # in the order of opponent_poses
+        ours = self.start_position - 1
+        place = np.array([ours] + [p for p in range(n) if p != ours])    # grid place of each car
+        jitter = rng.uniform(-self.grid_jitter_m, self.grid_jitter_m, (2, n))
+        jitter[:, 0] = 0.0                                               # ours stands exactly
+        s0 = -(self._grid_behind[place] + jitter[0])
+        d0 = self._grid_offset[place] + jitter[1]
+        cars = [CarState(SCALAR_XP, *self.track.point_at(float(s), float(d)))
+                for s, d in zip(s0.tolist(), d0.tolist())]
+        drivers = ScriptedDrivers(self.track, [self._skill_of[k] for k in names], self.control_dt)
+        drivers.reset(d0[1:])
+        self._car = cars[0]
+        self._start_s = float(s0[0])        # our race distance at the start (behind the line)
+        self._crossed = False
+        self._field = f = {
+            "cars": cars, "drivers": drivers, "me": np.arange(1, n),
+            "hints": [None] * n, "s": np.mod(s0, length), "race": s0.copy(),
+            "next_line": np.zeros(n, np.int64), "laps": np.zeros(n, np.int64),
+            "lap_start": np.zeros(n), "lap_times": [[] for _ in range(n)],
+            "damage": np.zeros(n), "collisions": 0, "touching": set(),
+        }
+        self._damage_seen = 0.0
+        self._pair_gaps()
+
+    def _advance_field(self, steer, accel, brake):
+        """One action for every car: opponents' drivers, then the physics, contact-safe.
+
+        Cars in a pair that could touch within the action (see ``_safe_time``) advance in
+        chunks of substeps, with a contact check after each; all others take the whole action
+        in one call, since nothing can reach them.
+        """
+        f = self._field
+        cars, state = f["cars"], f["state"]
+        o_steer, o_accel, o_brake = f["drivers"].act(
+            f["me"], f["s"], f["offset"], f["v_along"], f["half_across"],
+            state[0, 1:], state[1, 1:], state[2, 1:])
+        tan_steer = [math.tan(steer * STEER_LOCK)] + np.tan(o_steer * STEER_LOCK).tolist()
+        accels, brakes = [accel] + o_accel.tolist(), [brake] + o_brake.tolist()
+        on = f["on_track"].tolist()
+        on[0] = self._on_track
+        surface = [(1.0, ROLLING_RESISTANCE) if o else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING)
+                   for o in on]
+        n_sub, dt = self._n_sub, self.physics_dt
+        vx, vy = state[3], state[4]
+        v_hi = float(np.hypot(vx, vy).max()) + 15.0     # no car gains 15 m/s within an action
+        accel_bound = TYRE_MU * (G + DOWNFORCE_PER_MASS * v_hi ** 2) + DRAG_PER_MASS * v_hi ** 2
+        i, j = self._pairs
+        t_safe = self._safe_time(f["gap"], np.hypot(vx[i] - vx[j], vy[i] - vy[j]), accel_bound)
+        unsafe = np.flatnonzero(t_safe < n_sub * dt)
+        pairs = list(zip(i[unsafe].tolist(), j[unsafe].tolist()))
+        close = {c for pair in pairs for c in pair}
+        grip_use = 0.0
+        for c, car in enumerate(cars):
+            if c not in close:
+                use = car_advance(SCALAR_XP, car, tan_steer[c], accels[c], brakes[c],
+                                  *surface[c], dt, n_sub)
+                if c == 0:
+                    grip_use = use
+        remaining = n_sub
+        while close and remaining:
+            k = min(max(int(self._safe_time_of(pairs, accel_bound) / dt), 1), remaining)
+            for c in close:
+                use = car_advance(SCALAR_XP, cars[c], tan_steer[c], accels[c], brakes[c],
+                                  *surface[c], dt, k)
+                if c == 0 and use > grip_use:
+                    grip_use = use
+            remaining -= k
+            self._resolve_contacts(pairs)
+        # a last check over all pairs: an impulse may have sent a car toward one not checked
+        gap = self._pair_gaps()
+        near = np.flatnonzero(gap < 0.0)
+        if len(near):
+            self._resolve_contacts(list(zip(i[near].tolist(), j[near].tolist())))
+            self._pair_gaps()
+        return grip_use
+
+    def _pair_gaps(self):
+        """State arrays (x, y, yaw, vx, vy of every car) and the gaps between every pair's
+        rear-axle circles, which hold the cars; kept in the field for the next action."""
+        f = self._field
+        state = np.array([(c.x, c.y, c.yaw, c.vx, c.vy) for c in f["cars"]]).T
+        i, j = self._pairs
+        f["state"] = state
+        f["gap"] = np.hypot(state[0, i] - state[0, j], state[1, i] - state[1, j]) - 2.0 * AXLE_RADIUS
+        return f["gap"]
+
+    @staticmethod
+    def _safe_time(gap, v_rel, accel_bound):
+        """Time (s) before which a pair of cars cannot touch (arrays or floats).
+
+        Within a substep a rear axle accelerates at most by the tyres' grip (with downforce)
+        plus drag, accel_bound; over t (whole substeps) it strays at most accel_bound t^2 from
+        the straight line at its present velocity.  So the pair cannot meet while
+        v_rel t + 2 accel_bound t^2 < gap, gap being that between their rear-axle circles.
+        """
+        gap = np.maximum(gap, 0.0)
+        return 2.0 * gap / (v_rel + np.sqrt(v_rel * v_rel + 8.0 * accel_bound * gap) + 1e-12)
+
+    def _safe_time_of(self, pairs, accel_bound):
+        """_safe_time over a few pairs of cars, from their current state."""
+        cars, t = self._field["cars"], math.inf
+        for a, b in pairs:
+            ca, cb = cars[a], cars[b]
+            gap = math.hypot(ca.x - cb.x, ca.y - cb.y) - 2.0 * AXLE_RADIUS
+            t = min(t, float(self._safe_time(gap, math.hypot(ca.vx - cb.vx, ca.vy - cb.vy),
+                                             accel_bound)))
+        return t
+
+    def _resolve_contacts(self, pairs):
+        """Push overlapping cars of ``pairs`` apart, with an inelastic impulse and damage.
+
+        A pair is in contact from the check where the cars overlap until one where they are
+        CONTACT_HOLD_M apart; a contact event of ours is one that begins.
+        """
+        f = self._field
+        cars, before, touching = f["cars"], f["touching"], set()
+        for sweep in range(8):
+            pushed = False
+            for a, b in pairs:
+                pose_a, pose_b = _cg_pose(cars[a]), _cg_pose(cars[b])
+                if math.hypot(pose_a[0] - pose_b[0], pose_a[1] - pose_b[1]) >= 2.0 * CG_RADIUS:
+                    continue
+                depth, nx, ny = rectangle_overlap(*pose_a, *pose_b)
+                if sweep == 0 and (depth > 0.0 or ((a, b) in before and depth > -CONTACT_HOLD_M)):
+                    touching.add((a, b))
+                    if a == 0 and (a, b) not in before:
+                        f["collisions"] += 1           # a new contact of ours
+                if depth > 0.0:
+                    self._contact(a, b, depth, nx, ny)
+                    pushed = True
+            if not pushed:
+                break
+        f["touching"] = touching
+
+    def _contact(self, a, b, depth, nx, ny):
+        """Separate cars a and b along the normal (a -> b); an impulse if they close in."""
+        car_a, car_b = self._field["cars"][a], self._field["cars"][b]
+        push = 0.5 * (depth + CONTACT_SLOP_M)
+        car_a.x -= push * nx
+        car_a.y -= push * ny
+        car_b.x += push * nx
+        car_b.y += push * ny
+        closing = (car_a.vx - car_b.vx) * nx + (car_a.vy - car_b.vy) * ny
+        if closing > 0.0:
+            dv = 0.5 * (1.0 + RESTITUTION) * closing       # equal masses: each gets half
+            car_a.vx -= dv * nx
+            car_a.vy -= dv * ny
+            car_b.vx += dv * nx
+            car_b.vy += dv * ny
+            hit = DAMAGE_PER_NS * MASS * dv
+            self._field["damage"][[a, b]] += hit
+
+    def _observe_field(self, x, y, yaw, s, offset, heading, speed_x, ranges):
+        """Opponents' track positions, race distances and laps; our opponents sensor."""
+        f, track, length = self._field, self.track, self.track.length
+        rx, ry, ryaw, vx, vy = f["state"]
+        cx, cy = rx + CG_TO_REAR * np.cos(ryaw), ry + CG_TO_REAR * np.sin(ryaw)
+        hints = f["hints"]
+        hints[0] = self._piece
+        where = [(s, offset, heading)]
+        for k, (xk, yk) in enumerate(zip(cx[1:].tolist(), cy[1:].tolist()), start=1):
+            hints[k], sk, dk, hk = track.locate(xk, yk, hint=hints[k])
+            where.append((sk, dk, hk))
+        s_all, d_all, h_all = np.array(where).T
+        ds = (s_all - f["s"] + 0.5 * length) % length - 0.5 * length
+        race = f["race"] + ds
+        race[0] = self._dist_raced + self._start_s          # ours, as _advance_progress has it
+        f["s"], f["offset"], f["race"] = s_all, d_all, race
+        self._count_laps(race, ds)
+        rel = ryaw - h_all
+        f["v_along"] = vx * np.cos(h_all) + vy * np.sin(h_all)
+        f["half_across"] = _HALF_L * np.abs(np.sin(rel)) + _HALF_W * np.abs(np.cos(rel))
+        f["on_track"] = np.abs(d_all) <= self._half_width
+        poses = np.column_stack((cx, cy, _wrap(ryaw)))
+        poses[0] = (x, y, yaw)
+        f["poses"] = poses
+        f["sensor"] = opponents_sensor(x, y, yaw, cx[1:], cy[1:])
+        if self.opponents_see and ranges[0] >= 0.0:
+            ranges = _rays_to_cars(x, y, yaw, self.angles_deg, ranges, cx[1:], cy[1:], ryaw[1:])
+        return ranges
+
+    def _count_laps(self, race, ds):
+        """Opponents' lap counts and lap times (ours: _advance_progress), from race distance."""
+        f, length = self._field, self.track.length
+        line = f["next_line"] * length
+        for k in (np.flatnonzero(race[1:] >= line[1:]) + 1).tolist():
+            t_cross = self._time - self.control_dt * (race[k] - line[k]) / ds[k]
+            if f["next_line"][k] >= 1:
+                f["lap_times"][k].append(t_cross - f["lap_start"][k])
+                f["laps"][k] += 1
+            f["lap_start"][k] = t_cross
+            f["next_line"][k] += 1
+
+    def _field_info(self):
+        f = self._field
+        race = f["race"].copy()
+        return {"racePos": 1 + int((race[1:] > race[0]).sum()), "opponents": f["sensor"],
+                "damage": float(f["damage"][0]), "collisions": f["collisions"],
+                "opponent_poses": f["poses"][1:].copy(), "race_distances": race}
+
+    @property
+    def opponent_lap_times(self):
+        """Each opponent's completed lap times (s), in the order of opponent_poses."""
+        return [list(t) for t in self._field["lap_times"][1:]]
 
 
 class TopDownRenderer:

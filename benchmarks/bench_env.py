@@ -87,22 +87,25 @@ def main(argv=None):
                         np.random.default_rng(0).uniform(-2, 2, args.steps)]
     train = gym.make("TorcsAalborg-v0")
     train_actions = driver_actions(args.steps, 0)
-    # Compete mode (9 computer-driven cars) goes here when it exists:
-    # compete = gym.make("TorcsAalborg-v0", mode="compete"), timed in the same loop below.
+    compete = gym.make("TorcsAalborg-v0", mode="compete")           # 9 computer-driven cars
 
-    rates = {"Pendulum-v1": [], "TorcsAalborg-v0 train": []}
+    rates = {"Pendulum-v1": [], "TorcsAalborg-v0 train": [], "TorcsAalborg-v0 compete": []}
     steps_per_second(train, train_actions[:200], True)            # warm caches
+    steps_per_second(compete, train_actions[:200], True)
     steps_per_second(pendulum, pendulum_actions[:200], False)
     for _ in range(args.repeats):
         rates["Pendulum-v1"].append(steps_per_second(pendulum, pendulum_actions, False))
         rates["TorcsAalborg-v0 train"].append(steps_per_second(train, train_actions, True))
+        rates["TorcsAalborg-v0 compete"].append(steps_per_second(compete, train_actions, True))
 
     medians = {k: statistics.median(v) for k, v in rates.items()}
     print(f"{args.steps} steps x {args.repeats} repeats, medians (gym.make, same run)")
     for name, rate in medians.items():
-        print(f"  {name:<24} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
+        print(f"  {name:<26} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
     ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 train"]
     print(f"  train-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 5)")
+    ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 compete"]
+    print(f"  compete-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 15)")
     print("where a training step's time goes (median us per call):")
     for name, us in time_parts(min(args.steps, 2000), args.repeats).items():
         print(f"  {name:<30} {us:7.1f}")

@@ -282,8 +282,6 @@ def test_bad_actions_raise_clear_errors(action, message):
 
 
 def test_bad_constructor_arguments():
-    with pytest.raises(NotImplementedError):
-        E.TorcsEnv(mode="compete")
     for kwargs, message in (({"mode": "race"}, "mode"), ({"physics_dt": 0.05}, "physics_dt"),
                             ({"control_dt": 0.0}, "control_dt"), ({"max_steps": 0}, "max_steps"),
                             ({"max_laps": -1}, "max_laps"), ({"track": 3}, "track"),
