@@ -502,7 +502,8 @@ class Track:
 
     def _piece_at(self, s):
         s = np.mod(np.asarray(s, dtype=float), self.length)
-        i = np.clip(np.searchsorted(self._s_ext, s, side="right") - 1, 0, len(self.s) - 1)
+        i = np.minimum(np.maximum(np.searchsorted(self._s_ext, s, side="right") - 1, 0),
+                       len(self.s) - 1)                   # np.clip costs 3x more
         return i, (s - self._s_ext[i]) / self._ds[i]
 
     def point_at(self, s, offset=0.0):
@@ -591,20 +592,21 @@ class Track:
         self._grid_lo, self._grid_cell, self._grid_shape = lo, cell, (nx, ny)
         self._ray_samples = {}
 
-    def rangefinders(self, x, y, yaw, angles_deg, max_range=200.0, hint=None):
+    def rangefinders(self, x, y, yaw, angles_deg, max_range=200.0, hint=None, located=None):
         """Distance (m) along each ray to its first crossing of either edge, or max_range.
 
         Rays start at (x, y) at angles ``angles_deg`` relative to ``yaw`` (degrees, + = left,
         counter-clockwise). Distances are exact ray-segment intersections with the ``left`` and
         ``right`` polylines; other cars are not seen (as in SCR). Off the track the distances
         are still geometric (SCR's -1 off the track is the environment's business).
-        ``hint``: as for ``locate``; it makes the call cheaper.
+        ``hint``: as for ``locate``; it makes the call cheaper.  ``located``: what
+        ``locate(x, y)`` returned, if the caller has it (it is not checked).
         """
         x, y, yaw = float(x), float(y), float(yaw)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
             raise ValueError(f"rangefinders: pose must be finite, got ({x}, {y}, {yaw})")
         rel, unit, rel_lo, rel_hi = fan = self._fan(angles_deg)
-        i, _, offset, heading = self.locate(x, y, hint)
+        i, _, offset, heading = located or self.locate(x, y, hint)
         if abs(offset) < 0.5 * self.width and len(rel):
             out = self._rays_through_pieces(i, complex(x, y), yaw, heading, *fan)
             if out is not None:
@@ -668,15 +670,15 @@ class Track:
         """
         n = len(self.s)
         rot = complex(math.cos(ref), -math.sin(ref))
-        width = 128  # enough for a single pass almost everywhere on Aalborg
+        width = 48  # enough for a single pass almost everywhere on Aalborg (at most 39 there)
         while True:
             width = min(width, n)
             if forward:  # rows: right ends, left ends of leaves i+1, i+2, ...
-                z = self._leaves_forward[:, i + 1:i + 1 + width] - p
+                z = self._leaves_forward[:, i + 1:i + 1 + width]
             else:        # looking backward the left edge is on the right: leaves i, i-1, ...
-                z = self._leaves_backward[:, n - 1 - i:n - 1 - i + width] - p
-            z *= rot
-            angles = np.arctan2(z.imag, z.real)
+                z = self._leaves_backward[:, n - 1 - i:n - 1 - i + width]
+            z = (z - p) * rot
+            angles = np.arctan2(z.imag, z.real)      # np.angle costs 4x more (Python-level)
             lo = np.maximum.accumulate(angles[0])
             hi = np.minimum.accumulate(angles[1])
             if lo[-1] > hi[-1] or width == n:  # the corridor closes inside the window
@@ -684,20 +686,21 @@ class Track:
             width *= 4
         fails_right = lo.searchsorted(theta, side="right")
         fails_left = width - hi[::-1].searchsorted(theta, side="left")
-        base = i if forward else i + n
-        sign = 1 if forward else -1
-        # leave through the right edge (forward) when the right bound failed first
-        right_first = 2 * n if forward else 0  # the right bound is the right edge forward
-        idx = np.where(fails_right < fails_left, sign * fails_right + (base + right_first),
-                       sign * fails_left + (base + 2 * n - right_first))
-        w = self._edge_start_conj[idx] - p.conjugate()
+        crossed = np.minimum(fails_right, fails_left)
+        # The edge segment it leaves by, in _edge_vec's order (left edge, then right edge, each
+        # twice): forward, the right edge when the right bound failed first; backward (leaves
+        # i, i-1, ... seen reversed), the left edge then.
+        if forward:
+            idx = crossed + (i + 2 * n * (fails_right < fails_left))
+        else:
+            idx = (i + n + 2 * n * (fails_right >= fails_left)) - crossed
         e = self._edge_vec[idx]
         den = (d.conjugate() * e).imag
-        crossed = np.minimum(fails_right, fails_left)
         if not den.all():  # parallel to the edge it should cross: leave it to the grid
             return den, np.zeros(len(den), bool), crossed
-        r = (w * e).imag / den
-        u = (w * d).imag / den - 0.5
+        w = (self._edge_start_conj[idx] - p.conjugate()) / den
+        r = (w * e).imag
+        u = (w * d).imag - 0.5
         if r.min() >= -1e-9 and np.abs(u).max() <= 0.5 + 1e-9:
             return r, True, crossed
         return r, (r >= -1e-9) & (np.abs(u) <= 0.5 + 1e-9), crossed
@@ -1209,11 +1212,28 @@ class ScriptedDrivers:
         s_me, d_me, v_me = s[me], offset[me], v_along[me]
         ahead = (s[None, :] - s_me[:, None] + 0.5 * length) % length - 0.5 * length   # (D, N)
         ahead[np.arange(n_drv), me] = np.nan                                # not oneself
+        look = PURSUIT_M + PURSUIT_S * np.abs(v_me)
+        horizon = LOOK_M + LOOK_S * v_me
+        closing_in = np.maximum(v_along - v_me[:, None], 0.0)                  # from behind
+        near = (ahead < horizon[:, None]) & (ahead > -SIDE_M - MIRROR_S * closing_in)
+        if near.any():
+            lane, hold, lead, gap, reach = self._traffic(
+                me, offset, v_along, half_across, d_me, v_me, ahead, look, horizon, closing_in)
+        else:          # nobody near any driver: each takes its line, the road is clear
+            self.lane = lane = self.pref
+            hold = np.zeros(n_drv, bool)
+            lead, gap, reach = np.zeros(n_drv, np.intp), np.full(n_drv, np.inf), half_across
+        return self._drive(s_me, d_me, v_me, offset, v_along, look, lane, hold, lead, gap,
+                           reach, x, y, yaw)
+
+    def _traffic(self, me, offset, v_along, half_across, d_me, v_me, ahead, look, horizon,
+                 closing_in):
+        """Lane choice and the car to follow: (lane, hold, lead, gap, reach); see the class."""
+        n_drv = len(me)
         # Where the driver will be across the track when it reaches each car, heading for each
         # lane: it moves over in about a pursuit distance (plus 4 m) of bumper-to-bumper road.
-        look = PURSUIT_M + PURSUIT_S * np.abs(v_me)
         along = ahead[:, None, :]                                                  # (D, 1, N)
-        frac = np.clip((along - CAR_LENGTH) / (look + 4.0)[:, None, None], 0.0, 1.0)
+        frac = NUMPY_XP.clip((along - CAR_LENGTH) / (look + 4.0)[:, None, None], 0.0, 1.0)
         lanes = self.lanes[None, :, None]
         d_then = d_me[:, None, None] + (lanes - d_me[:, None, None]) * frac        # (D, L, N)
         reach = half_across + (0.5 * CAR_WIDTH + CLEAR_M)           # both half widths + margin
@@ -1222,13 +1242,13 @@ class ScriptedDrivers:
         own = (np.abs(offset - d_me[:, None]) < reach)[:, None, :]
         swept = ((offset > np.minimum(d_me[:, None, None], lanes) - reach)
                  & (offset < np.maximum(d_me[:, None, None], lanes) + reach))
-        closing_in = np.maximum(v_along - v_me[:, None], 0.0)[:, None, :]       # from behind
+        closing_in = closing_in[:, None, :]
         # a car overlapping ours along the track and in our band blocks the lanes on its side
         toward = (np.abs(along) < CAR_LENGTH + 1.0) & (
             np.sign(offset - d_me[:, None])[:, None, :] == np.sign(lanes - d_me[:, None, None]))
         beside = (swept & (~own | toward) & (along < SIDE_M)
                   & (along > -SIDE_M - MIRROR_S * closing_in)).any(axis=2)
-        horizon = (LOOK_M + LOOK_S * v_me)[:, None]
+        horizon = horizon[:, None]
         in_lane = np.abs(offset - lanes) < reach                                   # (D, L, N)
         # a slower car in the lane, or on the way to it (unless at a standstill: then the way
         # out is the creep below)
@@ -1250,34 +1270,44 @@ class ScriptedDrivers:
         lead_along = np.where(in_path[rows, self.lane] & (ahead > 0.0), ahead, np.inf)
         lead = lead_along.argmin(axis=1)
         gap = lead_along[rows, lead] - CAR_LENGTH - FOLLOW_M
+        return self.lane, hold, lead, gap, reach
+
+    def _drive(self, s_me, d_me, v_me, offset, v_along, look, lane, hold, lead, gap, reach,
+               x, y, yaw):
+        """Target speed (profile, Gipps, creep) and the controls that pursue it; see the class."""
+        rows = np.arange(len(s_me))
         b, react = self.decel, self.reaction
         v_lead = np.maximum(v_along[lead], 0.0)
         b_lead = TYRE_MU * (G + DOWNFORCE_PER_MASS * v_lead ** 2)  # the hardest it can stop
         v_safe = -b * react + np.sqrt((b * react) ** 2 + 2.0 * b * np.maximum(gap, 0.0)
                                       + b / b_lead * v_lead ** 2)
         bins = ((s_me + np.maximum(v_me, 0.0) * self.control_dt) / PROFILE_DS).astype(np.intp)
-        v_target = self.profile[rows, self.lane, bins % self.n_bins]
+        v_target = self.profile[rows, lane, bins % self.n_bins]
         v_target = np.where(np.isfinite(gap), np.minimum(v_target, v_safe), v_target)
         # Held up at a standstill behind a car, with a lane clear of it: creep out at full lock
         # if there is the room to get by (at full lock the nose moves across by about
         # room^2 / (2 R), R the turning radius), else wait.
-        target_d = np.where(hold, d_me, self.lanes[self.lane])
-        lane_clear = np.abs(offset[lead] - target_d) >= reach[lead]
-        room = np.maximum(gap + FOLLOW_M - CREEP_ROOM_M, 0.0)
-        across = np.maximum(reach[lead] - CLEAR_M - np.abs(offset[lead] - d_me), 0.0)
-        creep = (lane_clear & (v_me < CREEP_MS) & np.isfinite(gap)
-                 & (room * room >= 2.0 * _TURN_RADIUS * across))
-        v_target = np.where(creep, np.maximum(v_target, CREEP_MS), v_target)
+        target_d = np.where(hold, d_me, self.lanes[lane])
+        creep = v_me < CREEP_MS
+        if creep.any():
+            lane_clear = np.abs(offset[lead] - target_d) >= reach[lead]
+            room = np.maximum(gap + FOLLOW_M - CREEP_ROOM_M, 0.0)
+            across = np.maximum(reach[lead] - CLEAR_M - np.abs(offset[lead] - d_me), 0.0)
+            creep &= (lane_clear & np.isfinite(gap)
+                      & (room * room >= 2.0 * _TURN_RADIUS * across))
+            v_target = np.where(creep, np.maximum(v_target, CREEP_MS), v_target)
         # pure pursuit from the rear axle
         px, py, _ = self.track.point_at(s_me + look, target_d)
         dx, dy = px - x, py - y
         cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
         fwd, left = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
         steer = np.arctan(2.0 * WHEELBASE * left / (fwd * fwd + left * left)) / STEER_LOCK
-        steer = np.where(creep, np.sign(target_d - d_me), steer)
+        if creep.any():
+            steer = np.where(creep, np.sign(target_d - d_me), steer)
         accel = (v_target - v_me) * THROTTLE_GAIN
         brake = (v_me - v_target) / (self.control_dt * BRAKE_DECEL)
-        return (np.clip(steer, -1.0, 1.0), np.clip(accel, 0.0, 1.0), np.clip(brake, 0.0, 1.0))
+        clip = NUMPY_XP.clip                       # np.clip costs 3x more on small arrays
+        return clip(steer, -1.0, 1.0), clip(accel, 0.0, 1.0), clip(brake, 0.0, 1.0)
 
 
 # Contact.  A car is a CAR_LENGTH x CAR_WIDTH rectangle centred on its CG.  The broad phase
@@ -1327,16 +1357,20 @@ def opponents_sensor(x, y, yaw, xs, ys):
     As the SCR server computes it: the angle of each car seen from ours is measured from our
     heading CLOCKWISE (positive to the right, unlike the rangefinder angles here), wrapped to
     [-180, 180); sector k holds [-180 + 10 k, -170 + 10 k); cars at OPPONENT_NONE or farther are
-    not seen, and an empty sector reads OPPONENT_NONE.
+    not seen, and an empty sector reads OPPONENT_NONE.  A plain loop: cheaper than numpy for
+    nine cars.
     """
-    dx, dy = xs - x, ys - y
-    dist = np.hypot(dx, dy)
-    clockwise = np.degrees(yaw - np.arctan2(dy, dx))
-    sector = (((clockwise + 180.0) % 360.0) // (360.0 / OPPONENT_SECTORS)).astype(np.intp)
-    out = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
-    seen = (dist < OPPONENT_NONE) & (dist > 0.0)
-    np.minimum.at(out, np.minimum(sector[seen], OPPONENT_SECTORS - 1), dist[seen])
-    return out
+    out = [OPPONENT_NONE] * OPPONENT_SECTORS
+    width = 2.0 * math.pi / OPPONENT_SECTORS
+    for ox, oy in zip(np.asarray(xs, float).tolist(), np.asarray(ys, float).tolist()):
+        dx, dy = ox - x, oy - y
+        dist = math.hypot(dx, dy)
+        if 0.0 < dist < OPPONENT_NONE:
+            clockwise = (yaw - math.atan2(dy, dx) + math.pi) % (2.0 * math.pi)    # + 180 deg
+            k = min(int(clockwise // width), OPPONENT_SECTORS - 1)
+            if dist < out[k]:
+                out[k] = dist
+    return np.array(out)
 
 
 def _rays_to_cars(x, y, yaw, angles_deg, ranges, xs, ys, yaws):
@@ -1573,9 +1607,18 @@ class TorcsEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
+        """options: ``{"start_s": metres}`` starts a training-mode car that far along the
+        track (at rest, on the axis) instead of on the start line; a lap is then one full
+        track length of progress from there."""
         super().reset(seed=seed)
+        options = dict(options or {})
+        start_s = options.pop("start_s", 0.0)
         if options:
-            raise ValueError(f"reset: no options are supported, got {options!r}")
+            raise ValueError(f"reset: unknown options {sorted(options)}; only 'start_s' exists")
+        if not (isinstance(start_s, (int, float)) and math.isfinite(start_s)):
+            raise ValueError(f"reset: start_s must be a finite number of metres, got {start_s!r}")
+        if start_s and self.mode == "compete":
+            raise ValueError("reset: start_s is for training mode; compete mode starts on the grid")
         self._time = 0.0
         self._steps = 0
         self._dist_raced = 0.0
@@ -1590,9 +1633,9 @@ class TorcsEnv(gym.Env):
         if self.mode == "compete":
             self._reset_field()
         else:
-            x0, y0, heading0 = self.track.point_at(0.0, 0.0)
+            x0, y0, heading0 = self.track.point_at(float(start_s), 0.0)
             self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
-            self._start_s = 0.0                 # race distance at the start: on the line
+            self._start_s = 0.0     # laps count progress from the start point, not the line
             self._crossed = True
         obs, info = self._observe(0.0, 0.0)
         if self.render_mode == "human":
@@ -1670,7 +1713,7 @@ class TorcsEnv(gym.Env):
         self._on_track = abs(track_pos) <= 1.0
         if self._on_track:
             ranges = self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX,
-                                             hint=self._piece)
+                                             located=(self._piece, s, offset, heading))
         else:
             ranges = np.full(N_RANGEFINDERS, -1.0)           # SCR's reading off the track
         self._advance_progress(s)
@@ -1848,13 +1891,15 @@ class TorcsEnv(gym.Env):
         return 2.0 * gap / (v_rel + np.sqrt(v_rel * v_rel + 8.0 * accel_bound * gap) + 1e-12)
 
     def _safe_time_of(self, pairs, accel_bound):
-        """_safe_time over a few pairs of cars, from their current state."""
+        """_safe_time over a few pairs of cars, from their current state (plain floats)."""
         cars, t = self._field["cars"], math.inf
         for a, b in pairs:
             ca, cb = cars[a], cars[b]
             gap = math.hypot(ca.x - cb.x, ca.y - cb.y) - 2.0 * AXLE_RADIUS
-            t = min(t, float(self._safe_time(gap, math.hypot(ca.vx - cb.vx, ca.vy - cb.vy),
-                                             accel_bound)))
+            if gap <= 0.0:
+                return 0.0
+            v = math.hypot(ca.vx - cb.vx, ca.vy - cb.vy)
+            t = min(t, 2.0 * gap / (v + math.sqrt(v * v + 8.0 * accel_bound * gap)))
         return t
 
     def _resolve_contacts(self, pairs):

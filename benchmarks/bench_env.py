@@ -26,8 +26,10 @@ def driver_actions(n, seed):
             for _ in range(n)]
 
 
-def steps_per_second(env, actions, steer_to_axis):
-    """Steps/s over `actions` (resetting when an episode ends); steering on the axis if asked."""
+def steps_per_second(env, actions, steer_to_axis, hold_kmh=None):
+    """Steps/s over `actions` (resetting when an episode ends); steering on the axis if asked,
+    and with throttle and brake holding hold_kmh if given (slow enough never to leave the
+    track, so that a compete-mode episode is a long race rather than a start)."""
     env.reset(seed=0)
     info = None
     t0 = time.perf_counter()
@@ -35,6 +37,9 @@ def steps_per_second(env, actions, steer_to_axis):
         if steer_to_axis and info is not None:       # stay on the track: realistic episodes
             a = a.copy()
             a[0] += 0.5 * (info["angle"] - 0.5 * info["trackPos"])
+            if hold_kmh is not None:
+                a[1] = min(max(0.1 * (hold_kmh - info["speedX"]), 0.0), 1.0)
+                a[2] = min(max(0.1 * (info["speedX"] - hold_kmh), 0.0), 1.0)
         _, _, terminated, truncated, info = env.step(a)
         if terminated or truncated:
             env.reset()
@@ -61,7 +66,10 @@ def time_parts(steps, repeats):
         "Track.locate (hint)": lambda x, y, yaw, p: track.locate(x, y, hint=p),
         "Track.rangefinders (hint)": lambda x, y, yaw, p: track.rangefinders(
             x, y, yaw, angles, torcs_env.RANGE_MAX, hint=p),
+        "Track.rangefinders (located)": lambda x, y, yaw, p: track.rangefinders(
+            x, y, yaw, angles, torcs_env.RANGE_MAX, located=located[p]),
     }
+    located = {p: track.locate(x, y, p) for x, y, _, p in poses}    # as the env passes it
     out = {}
     for name, f in parts.items():
         times = []
@@ -89,7 +97,9 @@ def main(argv=None):
     train_actions = driver_actions(args.steps, 0)
     compete = gym.make("TorcsAalborg-v0", mode="compete")           # 9 computer-driven cars
 
-    rates = {"Pendulum-v1": [], "TorcsAalborg-v0 train": [], "TorcsAalborg-v0 compete": []}
+    race = "TorcsAalborg-v0 compete, 43 km/h"
+    rates = {"Pendulum-v1": [], "TorcsAalborg-v0 train": [], "TorcsAalborg-v0 compete": [],
+             race: []}
     steps_per_second(train, train_actions[:200], True)            # warm caches
     steps_per_second(compete, train_actions[:200], True)
     steps_per_second(pendulum, pendulum_actions[:200], False)
@@ -97,15 +107,17 @@ def main(argv=None):
         rates["Pendulum-v1"].append(steps_per_second(pendulum, pendulum_actions, False))
         rates["TorcsAalborg-v0 train"].append(steps_per_second(train, train_actions, True))
         rates["TorcsAalborg-v0 compete"].append(steps_per_second(compete, train_actions, True))
+        rates[race].append(steps_per_second(compete, train_actions, True, hold_kmh=43.0))
 
     medians = {k: statistics.median(v) for k, v in rates.items()}
     print(f"{args.steps} steps x {args.repeats} repeats, medians (gym.make, same run)")
     for name, rate in medians.items():
-        print(f"  {name:<26} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
+        print(f"  {name:<34} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
     ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 train"]
     print(f"  train-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 5)")
-    ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 compete"]
-    print(f"  compete-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 15)")
+    for name in ("TorcsAalborg-v0 compete", race):
+        ratio = medians["Pendulum-v1"] / medians[name]
+        print(f"  {name[16:]:<22} step / Pendulum-v1 step = {ratio:.2f}  (target <= 15)")
     print("where a training step's time goes (median us per call):")
     for name, us in time_parts(min(args.steps, 2000), args.repeats).items():
         print(f"  {name:<30} {us:7.1f}")
