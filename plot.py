@@ -53,8 +53,14 @@ def read_episodes(run_dir):
         raise SystemExit(f"{path}: malformed episodes.csv ({e})")
 
 
-def track_of(run_dir):
-    cfg = json.loads((run_dir / "config.json").read_text())
+def config_of(run_dir):
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise SystemExit(f"{run_dir}: no config.json; is this a train.py run folder?")
+    return json.loads(path.read_text())
+
+
+def track_of(cfg):
     spec = cfg["track"]
     return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
 
@@ -127,16 +133,56 @@ def fig3_track(track, alone, out):
     s = alone["s"][lap]
     a = alone["action"][lap]
     ax2 = fig.add_axes([0.08, 0.06, 0.8, 0.26])
-    ax2.plot(s, v / v.max(), label=f"speed / {v.max():.0f} km/h", color="tab:blue")
+    v_top = max(float(v.max()), 1.0)
+    ax2.plot(s, v / v_top, label=f"speed / {v_top:.0f} km/h", color="tab:blue")
     ax2.plot(s, a[:, 1], label="throttle", color="tab:green", lw=0.9)
     ax2.plot(s, a[:, 2], label="brake", color="tab:red", lw=0.9)
     kappa = np.abs(track.curvature_at(s))
-    ax2.fill_between(s, 0, kappa / kappa.max(), color="0.8", label="|curvature| (scaled)")
+    ax2.fill_between(s, 0, kappa / np.abs(track.curvature).max(), color="0.8",
+                     label="|curvature| (scaled)")
     ax2.set_xlabel("distance from start (m)")
     ax2.set_xlim(0, track.length)
     ax2.legend(loc="upper right", fontsize=8, ncol=4)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def corner_entries(track, min_curvature=1 / 60):
+    """Arc lengths where a corner tighter than 60 m radius begins."""
+    tight = np.abs(track.curvature) >= min_curvature
+    return track.s[tight & ~np.roll(tight, 1)]
+
+
+def liftoff_stats(track, alone, before_m=60.0):
+    """§4.2's claim that the car lifts off before corners, as numbers from the greedy lap:
+    mean throttle and brake in the ``before_m`` metres before each tight corner, against the
+    rest of the straights."""
+    s, a = alone["s"], alone["action"]
+    to_corner = np.min((corner_entries(track)[None, :] - s[:, None]) % track.length, axis=1)
+    before = to_corner < before_m
+    straight = (np.abs(track.curvature_at(s)) == 0) & ~before
+    def mean(x):
+        return float(x.mean()) if x.size else float("nan")
+    return {"throttle_before_corners": mean(a[before, 1]),
+            "throttle_on_straights": mean(a[straight, 1]),
+            "brake_before_corners": mean(a[before, 2]),
+            "brake_on_straights": mean(a[straight, 2])}
+
+
+def overtake_places(track, race, after_m=100.0):
+    """Where the overtakes happened: in a corner, within ``after_m`` after one, or elsewhere."""
+    places = {"in a corner": 0, "after a corner": 0, "elsewhere": 0}
+    exits = track.s[(np.abs(track.curvature) > 0) & (np.roll(np.abs(track.curvature), -1) == 0)]
+    for step, _ in race["overtakes"]:
+        s = race["s"][step]
+        since_exit = np.min((s - exits) % track.length)
+        if abs(track.curvature_at(s)) > 0:
+            places["in a corner"] += 1
+        elif since_exit < after_m:
+            places["after a corner"] += 1
+        else:
+            places["elsewhere"] += 1
+    return places
 
 
 # ---------------------------------------------------------------------------
@@ -164,7 +210,7 @@ def draw_cars(ax, poses, colors):
     return patches
 
 
-def fig5_overtake(track, race, out):
+def fig5_overtake(track, race, dt, out):
     """12 consecutive frames (one per action, 0.2 s apart) centred on the first overtake."""
     if race is None or len(race["overtakes"]) == 0:
         return False
@@ -179,7 +225,7 @@ def fig5_overtake(track, race, out):
         cx, cy = (poses[t, 0, :2] + poses[t, passed + 1, :2]) / 2
         ax.set_xlim(cx - 35, cx + 35)
         ax.set_ylim(cy - 35, cy + 35)
-        ax.set_title(f"t = {t * 0.2:.1f} s, P{int(race['race_pos'][t])}", fontsize=9)
+        ax.set_title(f"t = {t * dt:.1f} s, P{int(race['race_pos'][t])}", fontsize=9)
     fig.suptitle("Compete mode: our car (blue) overtakes a competitor (orange)")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
@@ -187,7 +233,7 @@ def fig5_overtake(track, race, out):
     return True
 
 
-def race_gif(track, race, out, every=2):
+def race_gif(track, race, dt, out, every=2):
     """One lap of the race, every ``every``-th action, the whole track in view."""
     if race is None:
         return False
@@ -202,7 +248,7 @@ def race_gif(track, race, out, every=2):
     def update(t):
         for p, (x, y, yaw) in zip(patches, poses[t]):
             p.set_xy(car_corners(x, y, yaw))
-        title.set_text(f"t = {t * 0.2:5.1f} s   ours P{int(race['race_pos'][t])}")
+        title.set_text(f"t = {t * dt:5.1f} s   ours P{int(race['race_pos'][t])}")
         return patches
 
     anim = FuncAnimation(fig, update, frames=first_lap[::every], blit=False)
@@ -234,13 +280,21 @@ def main(argv=None):
     if (run_dir / "episodes.csv").is_file():
         fig4_training(read_episodes(run_dir), run_dir / "fig4_training.png")
         written.append("fig4_training.png")
-    track = track_of(run_dir)
-    fig3_track(track, load_npz(run_dir / "eval_alone.npz"), run_dir / "fig3_track.png")
+    cfg = config_of(run_dir)
+    track, dt = track_of(cfg), cfg["control_dt"]
+    alone = load_npz(run_dir / "eval_alone.npz")
+    fig3_track(track, alone, run_dir / "fig3_track.png")
     written.append("fig3_track.png")
     race = load_npz(run_dir / "eval_race.npz")
-    if fig5_overtake(track, race, run_dir / "fig5_overtake.png"):
+    if alone is not None:
+        stats = liftoff_stats(track, alone)
+        print("greedy drive, throttle/brake before corners vs on straights: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in stats.items()))
+    if race is not None:
+        print("overtakes: " + ", ".join(f"{k} {v}" for k, v in overtake_places(track, race).items()))
+    if fig5_overtake(track, race, dt, run_dir / "fig5_overtake.png"):
         written.append("fig5_overtake.png")
-    if race_gif(track, race, run_dir / "race.gif"):
+    if race_gif(track, race, dt, run_dir / "race.gif"):
         written.append("race.gif")
     print(f"wrote to {run_dir}: " + ", ".join(written))
 

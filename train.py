@@ -50,17 +50,21 @@ class TrainConfig:
     mode: str = "train"             # "train": alone, as §4.2; "compete": among 9 computer cars
     seed: int = 0
     episodes: int = 200             # §4.2: "about 200 episodes"
-    total_steps: int = 300_000      # budget over all episodes (0.2 s each): keeps a run < 30 min
+    total_steps: int = 60_000       # budget over all episodes (0.2 s each): keeps a run < 30 min
     max_episode_steps: int = 2_500  # per-episode bound (the paper's 60000 would take hours)
-    max_episode_laps: int = 3       # a lap budget per episode: a car that laps well stops early
+    max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
+    random_start: bool = True       # each training episode starts at rest at a random point
+    updates_per_step: int = 2       # DDPG updates after each environment step (reference: 1)
     control_dt: float = 0.2         # seconds of simulated time per action (the reference's rate)
-    eval_every: int = 5             # episodes between greedy evaluations choosing the best actor
+    eval_every: int = 2             # episodes between greedy evaluations choosing the best actor
     eval_laps: int = 2              # laps of the greedy drives (alone); the race is race_laps
     race_laps: int = 3              # §4.2 evaluates in compete mode; the paper reports 1-2 laps
     eval_max_steps: int = 2_500     # bound on one greedy drive
     checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C and at the end)
     device: str = "cpu"
-    ddpg: dict = field(default_factory=dict)  # overrides of ddpg.DDPGConfig fields
+    # Overrides of ddpg.DDPGConfig (whose defaults are §4.1's). Why these two: see README.
+    ddpg: dict = field(default_factory=lambda: {"epsilon_decay_steps": 10_000,
+                                                "stochastic_brake": True})
 
 
 CSV_COLUMNS = [
@@ -147,9 +151,12 @@ def episode_seed(seed, episode):
 # One training episode (§4.2), and one greedy drive (evaluation)
 # ---------------------------------------------------------------------------
 
-def train_episode(env, agent, seed, step_budget):
+def train_episode(env, agent, cfg, seed, step_budget):
     """Drive one exploring episode, updating the agent after every step; returns its CSV row."""
-    obs, info = env.reset(seed=seed)
+    # A random start shows the agent every corner from its first episodes, not only the
+    # hairpin 190 m after the line, where nearly every early episode ends.
+    start_s = np.random.default_rng(seed).uniform(0, env.track.length) if cfg.random_start else 0
+    obs, info = env.reset(seed=seed, options={"start_s": float(start_s)})
     total_reward, speeds, offsets, losses = 0.0, [], [], []
     steps, end_reason = 0, "step_budget"
     half_width = env.track.width / 2
@@ -160,7 +167,8 @@ def train_episode(env, agent, seed, step_budget):
         # target must still bootstrap from next_obs there (eq. 5).
         agent.buffer.add(obs, action, r, next_obs, terminated)
         if len(agent.buffer) >= agent.config.batch_size:
-            losses.append(agent.update(agent.buffer.sample(agent.config.batch_size)))
+            for _ in range(cfg.updates_per_step):
+                losses.append(agent.update(agent.buffer.sample(agent.config.batch_size)))
         obs = next_obs
         steps += 1
         total_reward += r
@@ -322,7 +330,7 @@ def train(cfg, run_dir, resume=False):
         print(f"resuming {run_dir} at episode {state['episode']}, {state['env_steps']} steps")
     else:
         agent = DDPG(env.observation_space.shape[0], env.action_space,
-                     **{"seed": cfg.seed, "device": cfg.device, **cfg.ddpg})
+                     seed=cfg.seed, device=cfg.device, **cfg.ddpg)
         state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "n_evals": 0}
         rows, evals = [], []
         write_csv(run_dir / "episodes.csv", CSV_COLUMNS, rows)
@@ -347,7 +355,7 @@ def train(cfg, run_dir, resume=False):
             ep = state["episode"] + 1
             t_ep = time.perf_counter()
             budget = min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"])
-            row = train_episode(env, agent, episode_seed(cfg.seed, ep), budget)
+            row = train_episode(env, agent, cfg, episode_seed(cfg.seed, ep), budget)
             state["episode"] = ep
             state["env_steps"] += row["steps"]
             state["wall_s"] = time.perf_counter() - t0
@@ -431,10 +439,14 @@ def parse_args(argv):
     p.add_argument("--device", default=d.device, help="torch device (default cpu)")
     p.add_argument("--control-dt", type=float, default=d.control_dt,
                    help="seconds per action (0.2 the reference's TORCS build, 0.02 standard TORCS)")
+    p.add_argument("--updates-per-step", type=int, default=d.updates_per_step,
+                   help="DDPG updates after each environment step (the reference did 1)")
+    p.add_argument("--fixed-start", action="store_true",
+                   help="start every training episode on the start line, as TORCS does")
     p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
     a = p.parse_args(argv)
-    for name in BUDGETS + ("eval_episodes",):
+    for name in BUDGETS + ("eval_episodes", "updates_per_step"):
         if getattr(a, name) is not None and getattr(a, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive, got {getattr(a, name)}")
     if not a.control_dt > 0:
@@ -467,7 +479,6 @@ def budgets_given(a):
 
 def main(argv=None):
     a = parse_args(sys.argv[1:] if argv is None else argv)
-    torch.set_num_threads(1)  # small networks: a second thread costs more than it gives
     if a.resume:
         run_dir = a.resume
         for f in ("config.json", "checkpoint.pt", "trainer_state.json", "episodes.csv"):
@@ -478,7 +489,9 @@ def main(argv=None):
         write_json(run_dir / "config.json", dataclasses.asdict(cfg))
         return train(cfg, run_dir, resume=True)
     cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
-                      device=a.device, ddpg=a.ddpg, **budgets_given(a))
+                      device=a.device, updates_per_step=a.updates_per_step,
+                      random_start=not a.fixed_start,
+                      ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
     if a.eval:
         return evaluate_only(cfg, a)
     run_dir = a.run_dir or RUNS / f"{Path(cfg.track).stem}-{cfg.mode}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
