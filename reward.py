@@ -22,7 +22,7 @@ Adam's 1e-3 step size for the critic (§4.1) is comfortable.
 """
 import numpy as np
 
-__all__ = ["reward", "reward_terms"]
+__all__ = ["reward", "reward_terms", "total"]
 
 
 def reward_terms(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_sin=False):
@@ -41,7 +41,11 @@ def reward_terms(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_s
     }
 
 
+def total(terms):
+    """R_t from ``reward_terms``' dict: the sum of eq. 10's four terms."""
+    return terms["progress"] + terms["transverse"] + terms["offset"] + terms["speed_offset"]  # eq. 10
+
+
 def reward(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_sin=False):
     """Eq. 10, R_t, for one step (or elementwise over arrays); see ``reward_terms``."""
-    t = reward_terms(vx, angle, track_pos, alpha, beta, gamma, literal_sin)
-    return t["progress"] + t["transverse"] + t["offset"] + t["speed_offset"]  # eq. 10
+    return total(reward_terms(vx, angle, track_pos, alpha, beta, gamma, literal_sin))

@@ -1657,7 +1657,7 @@ class TorcsEnv(gym.Env):
         self._time += self.control_dt
         self._steps += 1
         obs, info = self._observe(steer, grip_use)
-        r = float(sum(info["reward_terms"].values()))     # eq. 10's terms, summed (reward.py)
+        r = float(eq10.total(info["reward_terms"]))
         if self._field is not None and self.damage_penalty and info["damage"] > self._damage_seen:
             r = -1.0                                  # the reference's rule when damage rose
         if self._field is not None:
