@@ -892,14 +892,15 @@ _ENGINE_BRAKE_PER_RPM = ENGINE_BRAKE_NM / REV_MAX * _ACCEL_PER_NM
 
 
 def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=1,
-                tyre_log=None):
+                tyre_log=None, pose_log=None):
     """Advance `car` (a CarState) by n_substeps steps of dt s: kinematic bicycle + friction circle.
 
     Controls are held over the substeps: tan_steer = tan(steer * STEER_LOCK) (steer in [-1, 1],
     +1 = full left lock); accel and brake in [0, 1]; grip multiplies the tyre mu (1 on tarmac),
     rolling is the surface's rolling drag as a fraction of the weight.  Returns the largest
     a_tyre / a_limit of the substeps (1 = at the limit, sliding); if tyre_log is a list, each
-    substep appends its (a_tyre, a_limit) to it.  Each substep:
+    substep appends its (a_tyre, a_limit) to it, and if pose_log is, its (x, y, yaw, vx, vy).
+    Each substep:
 
     1. Drag slows the body along its velocity (aero, not through the tyres).
     2. The engine (torque curve x throttle, gear, final drive) drives the rear wheels, at most
@@ -924,6 +925,8 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     inv_dt = 1.0 / dt
     drive_cmd = accel * _ACCEL_PER_NM
     rpm_launch = IDLE_RPM + accel * (LAUNCH_RPM - IDLE_RPM)
+    launch_extra = rpm_launch - IDLE_RPM          # loop invariants, hoisted bit for bit
+    drag_dt = DRAG_PER_MASS * dt
     resist_fixed = (brake * BRAKE_DECEL + rolling * G) * dt
     engine_brake = (1.0 - accel) * _ENGINE_BRAKE_PER_RPM * dt
     mu_g, mu_down = grip * (TYRE_MU * G), grip * (TYRE_MU * DOWNFORCE_PER_MASS)
@@ -931,14 +934,14 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     grip_use = 0.0 * accel
     for _ in range(n_substeps):
         # 1. drag
-        k = 1.0 - DRAG_PER_MASS * dt * sqrt(vx * vx + vy * vy)
+        k = 1.0 - drag_dt * sqrt(vx * vx + vy * vy)
         vx, vy = vx * k, vy * k
         u = vx * cos(yaw) + vy * sin(yaw)                 # speed along the heading
         # 2. gearbox, engine (the clutch slips in first gear), driven-axle traction, resistances
         gear = gear + (u > upshift[gear]) - (u < downshift[gear])
         ratio = ratios[gear]
         rpm = (u + WHEELSPIN_S * wheelspin) * ratio * _RPM_PER_MS
-        rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * (rpm_launch - IDLE_RPM)), REV_MAX)
+        rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * launch_extra), REV_MAX)
         a_drive = drive_cmd * interp(rpm, torque_rpm, torque_nm) * (rpm < REV_LIMIT) * ratio
         a_limit = mu_g + mu_down * u * u
         wheelspin = maximum(a_drive - a_limit * REAR_LOAD_SHARE, 0.0)
@@ -967,6 +970,8 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
         grip_use = maximum(grip_use, a_tyre / a_limit)
         if tyre_log is not None:
             tyre_log.append((a_tyre, a_limit))
+        if pose_log is not None:
+            pose_log.append((x, y, yaw, vx, vy))
     car.x, car.y, car.yaw, car.vx, car.vy, car.yaw_rate = x, y, yaw, vx, vy, yaw_rate
     car.gear, car.rpm, car.wheelspin, car.a_tyre, car.a_limit = gear, rpm, wheelspin, a_tyre, a_limit
     return grip_use
@@ -1345,10 +1350,9 @@ def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
     return best
 
 
-def _cg_pose(car):
-    """(x, y, yaw) of a scalar car's CG, the centre of its rectangle."""
-    return (car.x + CG_TO_REAR * math.cos(car.yaw), car.y + CG_TO_REAR * math.sin(car.yaw),
-            car.yaw)
+def _cg_pose(x, y, yaw):
+    """(x, y, yaw) of the CG, the centre of its rectangle, of a car whose rear axle is at x, y."""
+    return x + CG_TO_REAR * math.cos(yaw), y + CG_TO_REAR * math.sin(yaw), yaw
 
 
 def opponents_sensor(x, y, yaw, xs, ys):
@@ -1821,7 +1825,8 @@ class TorcsEnv(gym.Env):
 
         Cars in a pair that could touch within the action (see ``_safe_time``) advance in
         chunks of substeps, with a contact check after each; all others take the whole action
-        in one call, since nothing can reach them.
+        in one call, since nothing can reach them.  Close cars that stay clear of each other
+        take it in one call too, checked afterwards (``_advance_apart``).
         """
         f = self._field
         cars, state = f["cars"], f["state"]
@@ -1850,12 +1855,16 @@ class TorcsEnv(gym.Env):
                                   *surface[c], dt, n_sub)
                 if c == 0:
                     grip_use = use
-        remaining = n_sub
-        while close and remaining:
-            k = min(max(int(self._safe_time_of(pairs, accel_bound) / dt), 1), remaining)
+        controls = {c: (tan_steer[c], accels[c], brakes[c], *surface[c]) for c in close}
+        apart = self._advance_apart(close, pairs, controls, accel_bound) if close else None
+        if apart is not False and 0 in close:
+            grip_use = apart
+        remaining = n_sub if apart is False else 0
+        while remaining:
+            now = {c: (cars[c].x, cars[c].y, cars[c].yaw, cars[c].vx, cars[c].vy) for c in close}
+            k = self._chunk(pairs, now, accel_bound, remaining)
             for c in close:
-                use = car_advance(SCALAR_XP, cars[c], tan_steer[c], accels[c], brakes[c],
-                                  *surface[c], dt, k)
+                use = car_advance(SCALAR_XP, cars[c], *controls[c], dt, k)
                 if c == 0 and use > grip_use:
                     grip_use = use
             remaining -= k
@@ -1890,17 +1899,53 @@ class TorcsEnv(gym.Env):
         gap = np.maximum(gap, 0.0)
         return 2.0 * gap / (v_rel + np.sqrt(v_rel * v_rel + 8.0 * accel_bound * gap) + 1e-12)
 
-    def _safe_time_of(self, pairs, accel_bound):
-        """_safe_time over a few pairs of cars, from their current state (plain floats)."""
-        cars, t = self._field["cars"], math.inf
+    def _chunk(self, pairs, states, accel_bound, remaining):
+        """Substeps (1 .. remaining) the cars of ``pairs`` can take before the next contact
+        check: _safe_time over the pairs, from states[c] = (x, y, yaw, vx, vy) (plain floats)."""
+        t = math.inf
         for a, b in pairs:
-            ca, cb = cars[a], cars[b]
-            gap = math.hypot(ca.x - cb.x, ca.y - cb.y) - 2.0 * AXLE_RADIUS
+            xa, ya, _, vxa, vya = states[a]
+            xb, yb, _, vxb, vyb = states[b]
+            gap = math.hypot(xa - xb, ya - yb) - 2.0 * AXLE_RADIUS
             if gap <= 0.0:
-                return 0.0
-            v = math.hypot(ca.vx - cb.vx, ca.vy - cb.vy)
+                return 1
+            v = math.hypot(vxa - vxb, vya - vyb)
             t = min(t, 2.0 * gap / (v + math.sqrt(v * v + 8.0 * accel_bound * gap)))
-        return t
+        return min(max(int(t / self.physics_dt), 1), remaining)
+
+    def _advance_apart(self, close, pairs, controls, accel_bound):
+        """The close cars' whole action in one pass, if no contact check would have acted.
+
+        Each car takes all its substeps unchecked, logging them; then the checks of the
+        chunked loop (same chunks, same pairs) are replayed on the log.  With no contact held
+        from before and no pair overlapping at any check (the test of ``_resolve_contacts``),
+        none of them would have pushed a car or begun a contact, so the result is bit for bit
+        the chunked loop's: the grip use of ours (None if it is not close) is returned.  Otherwise the cars are put
+        back as they were and False is returned, for the chunked loop to run.
+        """
+        cars, n_sub, dt = self._field["cars"], self._n_sub, self.physics_dt
+        if self._field["touching"]:
+            return False
+        saved = {c: [getattr(cars[c], k) for k in CarState.__slots__] for c in close}
+        start = {c: (cars[c].x, cars[c].y, cars[c].yaw, cars[c].vx, cars[c].vy) for c in close}
+        logs = {c: [] for c in close}
+        grip_use = None
+        for c in close:
+            use = car_advance(SCALAR_XP, cars[c], *controls[c], dt, n_sub, pose_log=logs[c])
+            if c == 0:
+                grip_use = use
+        done, now = 0, start
+        while done < n_sub:
+            done += self._chunk(pairs, now, accel_bound, n_sub - done)
+            now = {c: logs[c][done - 1] for c in close}
+            cg = {c: _cg_pose(*now[c][:3]) for c in close}
+            if any(math.hypot(cg[a][0] - cg[b][0], cg[a][1] - cg[b][1]) < 2.0 * CG_RADIUS
+                   and rectangle_overlap(*cg[a], *cg[b])[0] > 0.0 for a, b in pairs):
+                for c, values in saved.items():
+                    for k, v in zip(CarState.__slots__, values):
+                        setattr(cars[c], k, v)
+                return False
+        return grip_use
 
     def _resolve_contacts(self, pairs):
         """Push overlapping cars of ``pairs`` apart, with an inelastic impulse and damage.
@@ -1913,7 +1958,8 @@ class TorcsEnv(gym.Env):
         for sweep in range(8):
             pushed = False
             for a, b in pairs:
-                pose_a, pose_b = _cg_pose(cars[a]), _cg_pose(cars[b])
+                ca, cb = cars[a], cars[b]
+                pose_a, pose_b = _cg_pose(ca.x, ca.y, ca.yaw), _cg_pose(cb.x, cb.y, cb.yaw)
                 if math.hypot(pose_a[0] - pose_b[0], pose_a[1] - pose_b[1]) >= 2.0 * CG_RADIUS:
                     continue
                 depth, nx, ny = rectangle_overlap(*pose_a, *pose_b)
