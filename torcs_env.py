@@ -1611,18 +1611,25 @@ class TorcsEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
-        """options: ``{"start_s": metres}`` starts a training-mode car that far along the
-        track (at rest, on the axis) instead of on the start line; a lap is then one full
-        track length of progress from there."""
+        """options (training mode only): ``start_s`` (m) starts the car that far along the
+        track, on the axis, instead of on the start line (a lap is then one full track length
+        of progress from there); ``start_speed_kmh`` starts it moving along the track at that
+        speed, in the gear the automatic box would have chosen, instead of at rest."""
         super().reset(seed=seed)
         options = dict(options or {})
         start_s = options.pop("start_s", 0.0)
+        start_speed = options.pop("start_speed_kmh", 0.0)
         if options:
-            raise ValueError(f"reset: unknown options {sorted(options)}; only 'start_s' exists")
-        if not (isinstance(start_s, (int, float)) and math.isfinite(start_s)):
-            raise ValueError(f"reset: start_s must be a finite number of metres, got {start_s!r}")
-        if start_s and self.mode == "compete":
-            raise ValueError("reset: start_s is for training mode; compete mode starts on the grid")
+            raise ValueError(f"reset: unknown options {sorted(options)}; "
+                             "only 'start_s' and 'start_speed_kmh' exist")
+        for name, v in (("start_s", start_s), ("start_speed_kmh", start_speed)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"reset: {name} must be a finite number, got {v!r}")
+        if start_speed < 0:
+            raise ValueError(f"reset: start_speed_kmh must be >= 0, got {start_speed!r}")
+        if (start_s or start_speed) and self.mode == "compete":
+            raise ValueError("reset: start_s and start_speed_kmh are for training mode; "
+                             "compete mode starts on the grid")
         self._time = 0.0
         self._steps = 0
         self._dist_raced = 0.0
@@ -1639,6 +1646,10 @@ class TorcsEnv(gym.Env):
         else:
             x0, y0, heading0 = self.track.point_at(float(start_s), 0.0)
             self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
+            if start_speed:
+                v = start_speed / MS_TO_KMH
+                self._car.vx, self._car.vy = v * math.cos(heading0), v * math.sin(heading0)
+                self._car.gear = bisect.bisect_right(UPSHIFT_MS, v, 1, len(UPSHIFT_MS) - 1)
             self._start_s = 0.0     # laps count progress from the start point, not the line
             self._crossed = True
         obs, info = self._observe(0.0, 0.0)

@@ -53,7 +53,8 @@ class TrainConfig:
     total_steps: int = 60_000       # budget over all episodes (0.2 s each): keeps a run < 30 min
     max_episode_steps: int = 2_500  # per-episode bound (the paper's 60000 would take hours)
     max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
-    random_start: bool = True       # each training episode starts at rest at a random point
+    random_start: bool = True       # each training episode starts at a random point ...
+    random_start_kmh: float = 0.0   # ... at a random speed up to this (0: at rest)
     updates_per_step: int = 2       # DDPG updates after each environment step (reference: 1)
     control_dt: float = 0.2         # seconds of simulated time per action (the reference's rate)
     eval_every: int = 2             # episodes between greedy evaluations choosing the best actor
@@ -153,10 +154,14 @@ def episode_seed(seed, episode):
 
 def train_episode(env, agent, cfg, seed, step_budget):
     """Drive one exploring episode, updating the agent after every step; returns its CSV row."""
-    # A random start shows the agent every corner from its first episodes, not only the
-    # hairpin 190 m after the line, where nearly every early episode ends.
-    start_s = np.random.default_rng(seed).uniform(0, env.track.length) if cfg.random_start else 0
-    obs, info = env.reset(seed=seed, options={"start_s": float(start_s)})
+    # A random start shows the agent every corner, at every speed, from its first episodes,
+    # not only the hairpin 190 m after the line, where nearly every early episode ends.
+    start = {}
+    if cfg.random_start:
+        u = np.random.default_rng(seed).uniform(size=2)
+        start = {"start_s": float(u[0] * env.track.length),
+                 "start_speed_kmh": float(u[1] * cfg.random_start_kmh)}
+    obs, info = env.reset(seed=seed, options=start)
     total_reward, speeds, offsets, losses = 0.0, [], [], []
     steps, end_reason = 0, "step_budget"
     half_width = env.track.width / 2

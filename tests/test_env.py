@@ -226,6 +226,32 @@ def test_start_state_and_sign_conventions():
     assert info["trackPos"] > 0.05 and info["angle"] < 0
 
 
+def test_random_start_options_place_the_car_and_count_a_lap_from_there():
+    env = E.TorcsEnv()
+    s0 = 1500.0
+    obs, info = env.reset(seed=0, options={"start_s": s0, "start_speed_kmh": 100.0})
+    assert info["distFromStart"] == pytest.approx(s0, abs=1e-6)
+    x, y, heading = env.track.point_at(s0)
+    assert info["pose"][:2] == pytest.approx((x, y), abs=1e-9)
+    assert info["speedX"] == pytest.approx(100.0, rel=1e-9) and info["gear"] == 3
+    assert info["speedY"] == pytest.approx(0.0, abs=1e-9) and info["distRaced"] == 0.0
+    # a lap is one track length of progress from the start point, not a crossing of the line
+    env = E.TorcsEnv(max_laps=1)
+    _, info = env.reset(options={"start_s": s0})
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(centreline_driver(info, env.track))
+        assert info["lap"] == 0 or info["distRaced"] >= env.track.length
+    assert info["end_reason"] == "max_laps" and info["lap"] == 1
+    assert info["distFromStart"] == pytest.approx(s0, abs=15)
+    with pytest.raises(ValueError, match="start_speed_kmh must be >= 0"):
+        env.reset(options={"start_speed_kmh": -5.0})
+    with pytest.raises(ValueError, match="unknown options"):
+        env.reset(options={"speed": 1.0})
+    with pytest.raises(ValueError, match="training mode"):
+        E.TorcsEnv(mode="compete").reset(options={"start_s": 10.0})
+
+
 def test_scr_fan_and_custom_angles():
     ref = E.TorcsEnv()
     scr = E.TorcsEnv(rangefinder_angles="scr")

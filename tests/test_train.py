@@ -6,8 +6,9 @@ import pytest
 import plot
 import train
 
+# Small networks keep these end-to-end runs to seconds; the paper's sizes are tested in test_ddpg.
 TINY = ["--episodes", "2", "--max-episode-steps", "40", "--eval-max-steps", "30",
-        "--seed", "3"]
+        "--seed", "3", "--ddpg", "hidden1=32", "--ddpg", "hidden2=64", "--ddpg", "num_threads=1"]
 
 
 def rows_of(run_dir, drop=("wall_s",)):
