@@ -54,7 +54,7 @@ class TrainConfig:
     max_episode_steps: int = 2_500  # per-episode bound (the paper's 60000 would take hours)
     max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
     random_start: bool = True       # each training episode starts at a random point ...
-    random_start_kmh: float = 0.0   # ... at a random speed up to this (0: at rest)
+    random_start_kmh: float = 100.0  # ... at a random speed up to this (0: at rest)
     updates_per_step: int = 2       # DDPG updates after each environment step (reference: 1)
     control_dt: float = 0.2         # seconds of simulated time per action (the reference's rate)
     eval_every: int = 2             # episodes between greedy evaluations choosing the best actor
