@@ -31,6 +31,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 from torcs_env import CAR_LENGTH, CAR_WIDTH, Track  # noqa: E402
 
 OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.55"
+COMMITTED_RUN = Path(__file__).resolve().parent / "results" / "seed2"
 
 
 # ---------------------------------------------------------------------------
@@ -211,10 +212,12 @@ def draw_cars(ax, poses, colors):
 
 
 def fig5_overtake(track, race, dt, out):
-    """12 consecutive frames (one per action, 0.2 s apart) centred on the first overtake."""
+    """12 consecutive frames (one action apart) centred on the first overtake after the start's
+    first 10 s (passes off the grid are jostling, not overtakes), else on the first one."""
     if race is None or len(race["overtakes"]) == 0:
         return False
-    step, passed = race["overtakes"][0]
+    later = [o for o in race["overtakes"] if o[0] * dt >= 10.0]
+    step, passed = (later or race["overtakes"])[0]
     poses = race_poses(race)
     frames = np.clip(np.arange(step - 6, step + 6), 0, len(poses) - 1)
     colors = [OURS] + [PASSED if j == passed else OTHERS for j in range(poses.shape[1] - 1)]
@@ -262,11 +265,11 @@ def race_gif(track, race, dt, out, every=2):
 # ---------------------------------------------------------------------------
 
 def default_run_dir():
-    runs = sorted((p for p in Path("runs").glob("*") if (p / "episodes.csv").is_file()),
-                  key=lambda p: p.stat().st_mtime)
-    if runs:
-        return runs[-1]
-    return Path("results")
+    """The newest train.py folder under runs/ (a training or an --eval run), else the
+    committed run in results/."""
+    runs = sorted((p for p in Path("runs").glob("*") if (p / "config.json").is_file()),
+                  key=lambda p: (p / "config.json").stat().st_mtime)
+    return runs[-1] if runs else COMMITTED_RUN
 
 
 def main(argv=None):

@@ -2,12 +2,14 @@
 
     python benchmarks/train_seeds.py --seeds 0 1 2            # runs, then tabulates
     python benchmarks/train_seeds.py --seeds 0 1 2 --report   # only tabulates existing runs
+    python benchmarks/train_seeds.py --report --races 10 --gtrack   # and more evaluations
 
 Each seed runs the committed train.py with no other flag into runs/seed<k>/; then the table
 gives, per seed: the first training episode that completed a lap and the wall-clock minute it
 ended, the best greedy lap time, the greedy mean speed, the race result from 5th and the
-collisions, plus the run's total minutes. With --gtrack it also evaluates each seed's best
-actor on G-Track 1 (../shared/torcs-tracks/g-track-1.xml), a track it never saw.
+collisions, plus the run's total minutes. With --races N each seed's best actor also races N
+times from 5th (the grid shuffled by N different seeds); with --gtrack it also drives G-Track 1
+(../shared/torcs-tracks/g-track-1.xml), a track it never saw.
 """
 import argparse
 import csv
@@ -18,30 +20,41 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 GTRACK = ROOT.parent / "shared" / "torcs-tracks" / "g-track-1.xml"
+RUNS = ROOT / "runs"
 
 
 def run_seed(seed):
-    run_dir = ROOT / "runs" / f"seed{seed}"
+    run_dir = RUNS / f"seed{seed}"
     if (run_dir / "summary.json").is_file():
         return None
     cmd = [sys.executable, "train.py", "--seed", str(seed), "--run-dir", str(run_dir)]
     if (run_dir / "checkpoint.pt").is_file():
         cmd = [sys.executable, "train.py", "--resume", str(run_dir)]
-    log = open(ROOT / "runs" / f"seed{seed}.log", "a")
+    log = open(RUNS / f"seed{seed}.log", "a")
     return subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
 
 
-def gtrack_eval(seed):
-    run_dir = ROOT / "runs" / f"seed{seed}"
-    out = ROOT / "runs" / f"gtrack-seed{seed}"
-    subprocess.run([sys.executable, "train.py", "--eval", str(run_dir / "actor_best.pt"),
-                    "--track", str(GTRACK), "--run-dir", str(out), "--eval-max-steps", "5000"],
-                   cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    return json.loads((out / "summary.json").read_text())["alone"]
+def evaluate(seed, name, *flags):
+    """train.py --eval of a seed's best actor; the summaries it writes."""
+    out = RUNS / f"{name}-seed{seed}"
+    subprocess.run([sys.executable, "train.py", "--eval", str(RUNS / f"seed{seed}" / "actor_best.pt"),
+                    "--run-dir", str(out), *flags], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    return [json.loads(p.read_text()) for p in sorted(out.glob("**/summary.json"))]
+
+
+def races(seed, n):
+    results = [s["race"] for s in evaluate(seed, "races", "--mode", "compete",
+                                            "--eval-episodes", str(n))]
+    finals = [r["final_position"] for r in results]
+    return (f"  seed {seed}: final positions {finals} (median P{sorted(finals)[n // 2]}); "
+            f"raced all laps in {sum(r['end_reason'] == 'max_laps' for r in results)}/{n}; "
+            f"led after lap 1 or 2 in "
+            f"{sum(1 in r['position_after_lap'][:2] for r in results)}/{n}; "
+            f"collisions {[r['collisions'] for r in results]}")
 
 
 def seed_row(seed):
-    run_dir = ROOT / "runs" / f"seed{seed}"
+    run_dir = RUNS / f"seed{seed}"
     with open(run_dir / "episodes.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     s = json.loads((run_dir / "summary.json").read_text())
@@ -76,8 +89,12 @@ def main():
     p.add_argument("--parallel", type=int, default=1, help="runs at once (1 = honest timings)")
     p.add_argument("--report", action="store_true", help="only tabulate existing runs")
     p.add_argument("--gtrack", action="store_true", help="also evaluate on G-Track 1")
+    p.add_argument("--races", type=int, default=0, help="races per seed's best actor")
+    p.add_argument("--runs-dir", type=Path, help="where the seed<k> runs live (default runs/)")
     a = p.parse_args()
-    (ROOT / "runs").mkdir(exist_ok=True)
+    global RUNS
+    RUNS = (a.runs_dir or ROOT / "runs").resolve()
+    RUNS.mkdir(exist_ok=True)
     if not a.report:
         pending = list(a.seeds)
         while pending:
@@ -87,12 +104,17 @@ def main():
                     raise SystemExit("a training run failed; see runs/seed*.log")
     rows = [seed_row(s) for s in a.seeds]
     print(markdown(rows))
+    if a.races:
+        print(f"\n{a.races} races from 5th per seed's best actor (3 laps, 9 scripted cars):")
+        for s in a.seeds:
+            print(races(s, a.races))
     if a.gtrack and GTRACK.is_file():
         print("\nG-Track 1 (unseen), greedy, best actor of each seed:")
         for s in a.seeds:
-            g = gtrack_eval(s)
-            print(f"  seed {s}: {g['distance_m']:.0f} m in {g['steps']} steps "
-                  f"({g['steps'] * 0.2:.0f} s), {g['laps']} laps, ended: {g['end_reason']}")
+            g = evaluate(s, "gtrack", "--track", str(GTRACK), "--eval-max-steps", "5000")[0]["alone"]
+            laps = ", ".join(f"{t:.1f}" for t in g["lap_times_s"]) or "none"
+            print(f"  seed {s}: {g['distance_m']:.0f} m in {g['steps']} steps, {g['laps']} laps "
+                  f"(lap times s: {laps}), ended: {g['end_reason']}")
 
 
 if __name__ == "__main__":
