@@ -55,7 +55,7 @@ class TrainConfig:
     max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
     random_start: bool = True       # each training episode starts at a random point ...
     random_start_kmh: float = 100.0  # ... at a random speed up to this (0: at rest)
-    updates_per_step: int = 2       # DDPG updates after each environment step (reference: 1)
+    updates_per_step: int = 3       # DDPG updates after each environment step (reference: 1)
     control_dt: float = 0.2         # seconds of simulated time per action (the reference's rate)
     eval_every: int = 2             # episodes between greedy evaluations choosing the best actor
     eval_laps: int = 2              # laps of the greedy drives (alone); the race is race_laps
