@@ -448,12 +448,16 @@ def parse_args(argv):
                    help="DDPG updates after each environment step (the reference did 1)")
     p.add_argument("--fixed-start", action="store_true",
                    help="start every training episode on the start line, as TORCS does")
+    p.add_argument("--start-kmh", type=float, default=d.random_start_kmh,
+                   help="random starts: highest starting speed (0: at rest)")
     p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
     a = p.parse_args(argv)
     for name in BUDGETS + ("eval_episodes", "updates_per_step"):
         if getattr(a, name) is not None and getattr(a, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive, got {getattr(a, name)}")
+    if not 0 <= a.start_kmh <= 300:
+        p.error(f"--start-kmh must be in [0, 300], got {a.start_kmh}")
     if not a.control_dt > 0:
         p.error(f"--control-dt must be positive, got {a.control_dt}")
     if a.device != "cpu" and not a.device.startswith("cuda"):
@@ -495,7 +499,7 @@ def main(argv=None):
         return train(cfg, run_dir, resume=True)
     cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
                       device=a.device, updates_per_step=a.updates_per_step,
-                      random_start=not a.fixed_start,
+                      random_start=not a.fixed_start, random_start_kmh=a.start_kmh,
                       ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
     if a.eval:
         return evaluate_only(cfg, a)
