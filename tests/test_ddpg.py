@@ -456,8 +456,9 @@ def test_config_overrides_and_bad_values():
 
 
 def test_each_equation_has_exactly_one_home_in_code():
-    code = (ROOT / "ddpg.py").read_text()
-    for n in range(1, 10):
-        hits = re.findall(rf"#\s*eq\.\s*{n}(?!\d)", code)
-        assert len(hits) == 1, f"'# eq. {n}' appears {len(hits)} times in ddpg.py"
-    assert not re.search(r"#\s*eq\.\s*10", code)  # reward.py owns eq. 10
+    files = {p.name: p.read_text() for p in ROOT.glob("*.py")}
+    for n in range(1, 11):
+        hits = [name for name, code in files.items()
+                for _ in re.findall(rf"#\s*eq\.\s*{n}(?!\d)", code)]
+        assert len(hits) == 1, f"'# eq. {n}' appears in {hits or 'no file'}"
+        assert hits == ["reward.py" if n == 10 else "ddpg.py"]
