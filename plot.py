@@ -28,7 +28,8 @@ import numpy as np  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from torcs_env import CAR_LENGTH, CAR_WIDTH, Track  # noqa: E402
+from torcs_env import CAR_LENGTH, CAR_WIDTH  # noqa: E402
+from train import load_track  # noqa: E402
 
 OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.55"
 COMMITTED_RUN = Path(__file__).resolve().parent / "results" / "seed2"
@@ -59,11 +60,6 @@ def config_of(run_dir):
     if not path.is_file():
         raise SystemExit(f"{run_dir}: no config.json; is this a train.py run folder?")
     return json.loads(path.read_text())
-
-
-def track_of(cfg):
-    spec = cfg["track"]
-    return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
 
 
 def load_npz(path):
@@ -284,7 +280,7 @@ def main(argv=None):
         fig4_training(read_episodes(run_dir), run_dir / "fig4_training.png")
         written.append("fig4_training.png")
     cfg = config_of(run_dir)
-    track, dt = track_of(cfg), cfg["control_dt"]
+    track, dt = load_track(cfg["track"], source=run_dir / "config.json"), cfg["control_dt"]
     alone = load_npz(run_dir / "eval_alone.npz")
     fig3_track(track, alone, run_dir / "fig3_track.png")
     written.append("fig3_track.png")

@@ -126,16 +126,17 @@ def write_npz(path, **arrays):
 # Environment and agent
 # ---------------------------------------------------------------------------
 
-def load_track(spec):
+def load_track(spec, source="--track"):
+    """The track a run names ("aalborg" or a TORCS XML path); ``source`` says where, in errors."""
     if spec == "aalborg":
         return Track.aalborg()
     path = Path(spec)
     if not path.is_file():
-        raise SystemExit(f"--track: {spec!r} is neither 'aalborg' nor an existing TORCS XML file")
+        raise SystemExit(f"{source}: {spec!r} is neither 'aalborg' nor an existing TORCS XML file")
     try:
         return Track.from_torcs_xml(path)
     except ValueError as e:
-        raise SystemExit(f"--track: {e}")
+        raise SystemExit(f"{source}: {e}")
 
 
 def make_env(cfg, track, mode, max_steps, max_laps):
@@ -394,8 +395,7 @@ def train(cfg, run_dir, resume=False):
 
 def evaluate_periodic(agent, env, cfg, run_dir, state):
     """A greedy drive of the current actor; the best one so far is kept as actor_best.pt."""
-    m, _ = drive_greedy(env, lambda o: agent.act(o, explore=False),
-                        episode_seed(cfg.seed, -1))
+    m, _ = drive_greedy(env, actor_policy(agent), episode_seed(cfg.seed, -1))
     score = drive_score(m)
     best = state["best_score"] is None or list(score) > state["best_score"]
     if best:
@@ -412,7 +412,7 @@ def evaluate_periodic(agent, env, cfg, run_dir, state):
 
 
 def actor_policy(actor):
-    """Wraps a loaded actor (obs -> action, greedy) as a numpy policy."""
+    """An agent's greedy actor, obs -> action, as a numpy policy."""
     return lambda obs: actor.act(obs, explore=False)
 
 
