@@ -20,6 +20,8 @@ choice; the environment passes Vx in m/s (see ``torcs_env.TorcsEnv``), which kee
 rewards near 1-50 and the critic's Q values near 10^3 instead of 10^4, the scale at which
 Adam's 1e-3 step size for the critic (§4.1) is comfortable.
 """
+import math
+
 import numpy as np
 
 __all__ = ["reward", "reward_terms", "total"]
@@ -28,16 +30,23 @@ __all__ = ["reward", "reward_terms", "total"]
 def reward_terms(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_sin=False):
     """Each of eq. 10's four terms, signed as they enter the sum.
 
-    Works on plain floats or on numpy arrays (broadcast elementwise). Returns a dict with keys
-    ``progress`` (Vx cos theta), ``transverse`` (-alpha Vx |sin theta|), ``offset``
-    (-gamma |trackPos|) and ``speed_offset`` (-beta Vx |trackPos|).
+    Works on plain floats (giving floats) or on numpy arrays (broadcast elementwise). Returns a
+    dict with keys ``progress`` (Vx cos theta), ``transverse`` (-alpha Vx |sin theta|),
+    ``offset`` (-gamma |trackPos|) and ``speed_offset`` (-beta Vx |trackPos|).
     """
-    sin_theta = np.sin(angle) if literal_sin else np.abs(np.sin(angle))
+    # The environment calls this every step with floats, where numpy's ~1 us per call would be
+    # most of the cost; math and abs give the same numbers.
+    number = (int, float)
+    if isinstance(vx, number) and isinstance(angle, number) and isinstance(track_pos, number):
+        sin, cos, absolute = math.sin, math.cos, abs
+    else:
+        sin, cos, absolute = np.sin, np.cos, np.abs
+    sin_theta = sin(angle) if literal_sin else absolute(sin(angle))
     return {
-        "progress": vx * np.cos(angle),
+        "progress": vx * cos(angle),
         "transverse": -alpha * vx * sin_theta,
-        "offset": -gamma * np.abs(track_pos),
-        "speed_offset": -beta * vx * np.abs(track_pos),
+        "offset": -gamma * absolute(track_pos),
+        "speed_offset": -beta * vx * absolute(track_pos),
     }
 
 

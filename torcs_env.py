@@ -666,7 +666,7 @@ class Track:
         intersection of those intervals is a corridor [lo_m, hi_m] that only shrinks, so one
         binary search per bound gives m for every ray, and the bound that fails says which
         edge of piece i+m the ray leaves through. Returns (distance, valid, m) per ray, valid
-        being True when every ray is.
+        being True (and m, which only the caller's fallback needs, None) when every ray is.
         """
         n = len(self.s)
         rot = complex(math.cos(ref), -math.sin(ref))
@@ -686,24 +686,25 @@ class Track:
             width *= 4
         fails_right = lo.searchsorted(theta, side="right")
         fails_left = width - hi[::-1].searchsorted(theta, side="left")
-        crossed = np.minimum(fails_right, fails_left)
+        right_first = fails_right < fails_left   # the right bound fails first, after fewer leaves
         # The edge segment it leaves by, in _edge_vec's order (left edge, then right edge, each
         # twice): forward, the right edge when the right bound failed first; backward (leaves
         # i, i-1, ... seen reversed), the left edge then.
         if forward:
-            idx = crossed + (i + 2 * n * (fails_right < fails_left))
+            idx = np.where(right_first, fails_right + (i + 2 * n), fails_left + i)
         else:
-            idx = (i + n + 2 * n * (fails_right >= fails_left)) - crossed
+            idx = np.where(right_first, (i + n) - fails_right, (i + 3 * n) - fails_left)
         e = self._edge_vec[idx]
         den = (d.conjugate() * e).imag
-        if not den.all():  # parallel to the edge it should cross: leave it to the grid
-            return den, np.zeros(len(den), bool), crossed
+        if not _all(den):  # parallel to the edge it should cross: leave it to the grid
+            return den, np.zeros(len(den), bool), np.minimum(fails_right, fails_left)
         w = (self._edge_start_conj[idx] - p.conjugate()) / den
         r = (w * e).imag
         u = (w * d).imag - 0.5
-        if r.min() >= -1e-9 and np.abs(u).max() <= 0.5 + 1e-9:
-            return r, True, crossed
-        return r, (r >= -1e-9) & (np.abs(u) <= 0.5 + 1e-9), crossed
+        if _min(r) >= -1e-9 and _max(np.abs(u)) <= 0.5 + 1e-9:
+            return r, True, None
+        return (r, (r >= -1e-9) & (np.abs(u) <= 0.5 + 1e-9),
+                np.minimum(fails_right, fails_left))
 
     def _rays_through_grid(self, x, y, rays, max_range):
         """Exact ray distances from anywhere, testing only the segments near each ray."""
@@ -737,6 +738,11 @@ class Track:
         dist = _ray_hits(x, y, dx[ray], dy[ray], self._edge_a[seg], self._edge_e[seg], max_range)
         np.minimum.at(out, ray, dist)
         return out
+
+
+# The reductions themselves, without the Python layer of ndarray.min/max/all (a third of their
+# cost on the rangefinders' 19 rays).
+_min, _max, _all = np.minimum.reduce, np.maximum.reduce, np.logical_and.reduce
 
 
 def _segments_meet_boxes(a, b, box_lo, box_hi):
@@ -824,46 +830,8 @@ WHEELSPIN_S = 0.5
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
 
-def _interp_scalar(x, xs, ys):
-    """np.interp for one float (clamped at the ends), without numpy's per-call cost."""
-    i = bisect.bisect_right(xs, x)
-    if 0 < i < len(xs):
-        x0, y0 = xs[i - 1], ys[i - 1]
-        return y0 + (x - x0) * (ys[i] - y0) / (xs[i] - x0)
-    return ys[0] if i <= 0 else ys[-1]
-
-
-class _Namespace:
-    def __init__(self, **fns):
-        self.__dict__.update(fns)
-
-
-# The physics below is written once, against `xp`.  SCALAR_XP runs it on Python floats, about
-# 20x cheaper than numpy for one car (numpy costs ~1 us per operation on size-1 arrays);
-# NUMPY_XP runs the same code on arrays with one entry per car, as compete mode needs.
-SCALAR_XP = _Namespace(
-    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
-    minimum=lambda a, b: a if a < b else b,      # the builtins min/max cost 3x more
-    maximum=lambda a, b: a if a > b else b,
-    clip=lambda x, lo, hi: lo if x < lo else (hi if x > hi else x),
-    any=bool,
-    table=tuple,                                 # a lookup table, indexed by an int
-    interp=_interp_scalar,
-    first_gear=lambda like: 1,
-)
-NUMPY_XP = _Namespace(
-    sin=np.sin, cos=np.cos, tan=np.tan, sqrt=np.sqrt, atan2=np.arctan2,
-    minimum=np.minimum, maximum=np.maximum,
-    clip=lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi),    # np.clip costs 3x more
-    any=lambda a: a.any(),                       # np.any costs 3x more than the method
-    table=np.asarray,                            # indexed by an int array: one entry per car
-    interp=np.interp,
-    first_gear=lambda like: np.ones(np.shape(like), dtype=np.int64),
-)
-
-
 class CarState:
-    """Dynamic state of one car (floats) or of many (numpy arrays, one entry per car).
+    """Dynamic state of one car.
 
     The reference point is the REAR AXLE's centre: (x, y) is its position, (vx, vy) its world
     velocity.  yaw is the heading (rad, counter-clockwise from +x), yaw_rate its rate.  The CG is
@@ -873,15 +841,15 @@ class CarState:
     __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear", "rpm", "wheelspin",
                  "a_tyre", "a_limit")
 
-    def __init__(self, xp, x_cg, y_cg, yaw):
-        """Cars at rest with their CG at (x_cg, y_cg), heading yaw."""
-        cos_yaw, sin_yaw = xp.cos(yaw), xp.sin(yaw)
-        zero = yaw * 0.0                   # a float or an array, like the arguments
-        self.x, self.y, self.yaw = x_cg - CG_TO_REAR * cos_yaw, y_cg - CG_TO_REAR * sin_yaw, yaw
+    def __init__(self, x_cg, y_cg, yaw):
+        """A car at rest with its CG at (x_cg, y_cg), heading yaw."""
+        zero = yaw * 0.0                   # keeps the sign of a zero yaw, as the physics sees it
+        self.x, self.y = x_cg - CG_TO_REAR * math.cos(yaw), y_cg - CG_TO_REAR * math.sin(yaw)
+        self.yaw = yaw
         self.vx = self.vy = self.yaw_rate = self.wheelspin = self.a_tyre = zero
         self.a_limit = zero + TYRE_MU * G
         self.rpm = zero + IDLE_RPM
-        self.gear = xp.first_gear(yaw)
+        self.gear = 1
 
 
 # Constants folded for the substep below.
@@ -891,7 +859,7 @@ _ACCEL_PER_NM = EFFICIENCY / (WHEEL_RADIUS_REAR * MASS)            # m/s^2 per N
 _ENGINE_BRAKE_PER_RPM = ENGINE_BRAKE_NM / REV_MAX * _ACCEL_PER_NM
 
 
-def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=1,
+def car_advance(car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=1,
                 tyre_log=None, pose_log=None):
     """Advance `car` (a CarState) by n_substeps steps of dt s: kinematic bicycle + friction circle.
 
@@ -915,12 +883,14 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     4. While sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE more
        toward where the steering points: an over-driven car spins, a mildly sliding one recovers
        when the driver unwinds the steering.
+
+    This is the simulator's hot path (10 cars x 10 substeps per compete-mode action), so it is
+    plain Python floats, with locals instead of attributes and `a if a < b else b` instead of
+    min/max (3x dearer); numpy would pay ~1 us per operation on one car's numbers.
     """
-    # Locals, not attributes, inside the loop: this is the simulator's hot path.
-    sqrt, cos, sin, atan2 = xp.sqrt, xp.cos, xp.sin, xp.atan2
-    minimum, maximum, clip, interp, any_ = xp.minimum, xp.maximum, xp.clip, xp.interp, xp.any
-    upshift, downshift, ratios = xp.table(UPSHIFT_MS), xp.table(DOWNSHIFT_MS), xp.table(_RATIO_TOTAL)
-    torque_rpm, torque_nm = xp.table(TORQUE_RPM), xp.table(TORQUE_NM)   # converted once, not per substep
+    sqrt, cos, sin, bisect_right = math.sqrt, math.cos, math.sin, bisect.bisect_right
+    upshift, downshift, ratios = UPSHIFT_MS, DOWNSHIFT_MS, _RATIO_TOTAL
+    torque_rpm, torque_nm, n_torque = TORQUE_RPM, TORQUE_NM, len(TORQUE_RPM)
     x, y, yaw, vx, vy, gear, wheelspin = car.x, car.y, car.yaw, car.vx, car.vy, car.gear, car.wheelspin
     inv_dt = 1.0 / dt
     drive_cmd = accel * _ACCEL_PER_NM
@@ -932,42 +902,59 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     mu_g, mu_down = grip * (TYRE_MU * G), grip * (TYRE_MU * DOWNFORCE_PER_MASS)
     yaw_rate_per_u = tan_steer * (1.0 / WHEELBASE)
     grip_use = 0.0 * accel
+    cos_yaw, sin_yaw = cos(yaw), sin(yaw)
     for _ in range(n_substeps):
         # 1. drag
         k = 1.0 - drag_dt * sqrt(vx * vx + vy * vy)
         vx, vy = vx * k, vy * k
-        u = vx * cos(yaw) + vy * sin(yaw)                 # speed along the heading
+        u = vx * cos_yaw + vy * sin_yaw                   # speed along the heading
         # 2. gearbox, engine (the clutch slips in first gear), driven-axle traction, resistances
         gear = gear + (u > upshift[gear]) - (u < downshift[gear])
         ratio = ratios[gear]
         rpm = (u + WHEELSPIN_S * wheelspin) * ratio * _RPM_PER_MS
-        rpm = minimum(maximum(rpm, IDLE_RPM + (gear == 1) * launch_extra), REV_MAX)
-        a_drive = drive_cmd * interp(rpm, torque_rpm, torque_nm) * (rpm < REV_LIMIT) * ratio
+        rpm_floor = IDLE_RPM + (gear == 1) * launch_extra
+        rpm = rpm if rpm > rpm_floor else rpm_floor
+        rpm = rpm if rpm < REV_MAX else REV_MAX
+        i = bisect_right(torque_rpm, rpm)                 # the torque curve, interpolated
+        if 0 < i < n_torque:
+            x0, y0 = torque_rpm[i - 1], torque_nm[i - 1]
+            torque = y0 + (rpm - x0) * (torque_nm[i] - y0) / (torque_rpm[i] - x0)
+        else:
+            torque = torque_nm[0] if i <= 0 else torque_nm[-1]
+        a_drive = drive_cmd * torque * (rpm < REV_LIMIT) * ratio
         a_limit = mu_g + mu_down * u * u
-        wheelspin = maximum(a_drive - a_limit * REAR_LOAD_SHARE, 0.0)
+        wheelspin = a_drive - a_limit * REAR_LOAD_SHARE
+        wheelspin = wheelspin if wheelspin > 0.0 else 0.0
         u_free = u + (a_drive - wheelspin) * dt
         resist = resist_fixed + engine_brake * rpm * ratio
-        u_target = u_free - clip(u_free, -resist, resist)
+        u_target = u_free - (-resist if u_free < -resist else (resist if u_free > resist else u_free))
         # 3. kinematic bicycle, then the friction circle on what the tyres must give
         yaw_rate_kin = u_target * yaw_rate_per_u
         yaw_kin = yaw + yaw_rate_kin * dt
-        ax = (u_target * cos(yaw_kin) - vx) * inv_dt
-        ay = (u_target * sin(yaw_kin) - vy) * inv_dt
+        cos_kin, sin_kin = cos(yaw_kin), sin(yaw_kin)
+        ax = (u_target * cos_kin - vx) * inv_dt
+        ay = (u_target * sin_kin - vy) * inv_dt
         a_request = sqrt(ax * ax + ay * ay)
-        scale = minimum(1.0, a_limit / (a_request + 1e-12))
+        scale = a_limit / (a_request + 1e-12)
+        scale = 1.0 if 1.0 < scale else scale
         vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
         # 4. yaw: kinematic while the tyres hold; a bounded extra over the velocity's turn if not
-        sliding = scale < 1.0
-        if any_(sliding):                       # skipped in the common case: no car sliding
-            turn = atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) * inv_dt
-            sliding_yaw_rate = turn + clip(yaw_rate_kin - turn, -SLIDE_YAW_RATE, SLIDE_YAW_RATE)
-            yaw_rate = yaw_rate_kin + sliding * (sliding_yaw_rate - yaw_rate_kin)
-        else:
-            yaw_rate = yaw_rate_kin
+        if scale < 1.0:
+            turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) * inv_dt
+            extra = yaw_rate_kin - turn
+            extra = -SLIDE_YAW_RATE if extra < -SLIDE_YAW_RATE else (
+                SLIDE_YAW_RATE if extra > SLIDE_YAW_RATE else extra)
+            yaw_rate = yaw_rate_kin + ((turn + extra) - yaw_rate_kin)
+            yaw = yaw + yaw_rate * dt
+            cos_yaw, sin_yaw = cos(yaw), sin(yaw)
+        else:                # the new heading is yaw_kin itself, whose cos and sin are known
+            yaw_rate, yaw = yaw_rate_kin, yaw_kin
+            cos_yaw, sin_yaw = cos_kin, sin_kin
         vx, vy = vx_new, vy_new
-        x, y, yaw = x + vx * dt, y + vy * dt, yaw + yaw_rate * dt
+        x, y = x + vx * dt, y + vy * dt
         a_tyre = a_request * scale
-        grip_use = maximum(grip_use, a_tyre / a_limit)
+        use = a_tyre / a_limit
+        grip_use = grip_use if grip_use > use else use
         if tyre_log is not None:
             tyre_log.append((a_tyre, a_limit))
         if pose_log is not None:
@@ -977,7 +964,7 @@ def car_advance(xp, car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=
     return grip_use
 
 
-def car_readings(xp, car, steer):
+def car_readings(car, steer):
     """SCR-style readings of the car itself, in SI units, at the CG and in the car's frame.
 
     Returns (x_cg, y_cg, speed_x, speed_y, wheel_spin, rpm): speed_x along the heading and
@@ -985,12 +972,12 @@ def car_readings(xp, car, steer):
     right, front left, rear right, rear left, each from that wheel's own rolling speed (a turn
     spins the outer wheels faster), the rear ones plus wheelspin.
     """
-    cos_yaw, sin_yaw = xp.cos(car.yaw), xp.sin(car.yaw)
+    cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # rear axle's lateral (slip) velocity
     r = car.yaw_rate
     delta = steer * STEER_LOCK
-    cos_d, sin_d = xp.cos(delta), xp.sin(delta)
+    cos_d, sin_d = math.cos(delta), math.sin(delta)
     w_front = (w + r * WHEELBASE) * sin_d
     rear_slip = WHEELSPIN_S * car.wheelspin
     wheel_spin = ((((u + r * WHEEL_Y_FRONT) * cos_d + w_front) / WHEEL_RADIUS_FRONT),
@@ -1123,6 +1110,11 @@ CREEP_ROOM_M = 0.5           # the bumper gap it keeps while edging out
 _TURN_RADIUS = WHEELBASE / math.tan(STEER_LOCK)               # 6.9 m at full lock
 
 
+def _clip(a, lo, hi):
+    """np.clip for small arrays, at a third of its cost."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def default_field(n):
     """Skill names of n opponents spread over the levels, fastest first."""
     return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
@@ -1238,7 +1230,7 @@ class ScriptedDrivers:
         # Where the driver will be across the track when it reaches each car, heading for each
         # lane: it moves over in about a pursuit distance (plus 4 m) of bumper-to-bumper road.
         along = ahead[:, None, :]                                                  # (D, 1, N)
-        frac = NUMPY_XP.clip((along - CAR_LENGTH) / (look + 4.0)[:, None, None], 0.0, 1.0)
+        frac = _clip((along - CAR_LENGTH) / (look + 4.0)[:, None, None], 0.0, 1.0)
         lanes = self.lanes[None, :, None]
         d_then = d_me[:, None, None] + (lanes - d_me[:, None, None]) * frac        # (D, L, N)
         reach = half_across + (0.5 * CAR_WIDTH + CLEAR_M)           # both half widths + margin
@@ -1311,8 +1303,7 @@ class ScriptedDrivers:
             steer = np.where(creep, np.sign(target_d - d_me), steer)
         accel = (v_target - v_me) * THROTTLE_GAIN
         brake = (v_me - v_target) / (self.control_dt * BRAKE_DECEL)
-        clip = NUMPY_XP.clip                       # np.clip costs 3x more on small arrays
-        return clip(steer, -1.0, 1.0), clip(accel, 0.0, 1.0), clip(brake, 0.0, 1.0)
+        return _clip(steer, -1.0, 1.0), _clip(accel, 0.0, 1.0), _clip(brake, 0.0, 1.0)
 
 
 # Contact.  A car is a CAR_LENGTH x CAR_WIDTH rectangle centred on its CG.  The broad phase
@@ -1321,6 +1312,9 @@ class ScriptedDrivers:
 _HALF_L, _HALF_W = 0.5 * CAR_LENGTH, 0.5 * CAR_WIDTH
 AXLE_RADIUS = math.hypot(CG_TO_REAR + _HALF_L, _HALF_W)      # 3.80 m: rear axle to a front corner
 CG_RADIUS = math.hypot(_HALF_L, _HALF_W)                      # 2.46 m: CG to a corner
+# Rear axles this far apart put the CGs more than 2 CG_RADIUS apart (each CG is CG_TO_REAR from
+# its axle; the micrometre covers rounding): such a pair cannot touch, and needs no CG pose.
+_APART_M = 2.0 * (CG_RADIUS + CG_TO_REAR) + 1e-6
 RESTITUTION = 0.1            # of the closing speed along the contact normal (nearly inelastic)
 # Damage points per N s of impulse, TORCS-like (its car-car rule is of this form): a 10 m/s
 # rear-end costs each car about 630 points.
@@ -1645,7 +1639,7 @@ class TorcsEnv(gym.Env):
             self._reset_field()
         else:
             x0, y0, heading0 = self.track.point_at(float(start_s), 0.0)
-            self._car = CarState(SCALAR_XP, float(x0), float(y0), float(heading0))
+            self._car = CarState(float(x0), float(y0), float(heading0))
             if start_speed:
                 v = start_speed / MS_TO_KMH
                 self._car.vx, self._car.vy = v * math.cos(heading0), v * math.sin(heading0)
@@ -1665,7 +1659,7 @@ class TorcsEnv(gym.Env):
         if self._field is None:
             grip, rolling = ((1.0, ROLLING_RESISTANCE) if self._on_track
                              else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING))
-            grip_use = car_advance(SCALAR_XP, self._car, math.tan(steer * STEER_LOCK), accel,
+            grip_use = car_advance(self._car, math.tan(steer * STEER_LOCK), accel,
                                    brake, grip, rolling, self.physics_dt, self._n_sub)
         else:
             grip_use = self._advance_field(steer, accel, brake)
@@ -1711,16 +1705,17 @@ class TorcsEnv(gym.Env):
             raise ValueError(f"action must be 3 numbers [steer, accel, brake], got shape "
                              f"{a.shape}")
         steer, accel, brake = a.tolist()
-        for name, v in (("steer", steer), ("accel", accel), ("brake", brake)):
-            if not math.isfinite(v):
-                raise ValueError(f"action component {name} is {v}; it must be finite")
+        if not (math.isfinite(steer) and math.isfinite(accel) and math.isfinite(brake)):
+            name, v = next((n, v) for n, v in zip(("steer", "accel", "brake"), a.tolist())
+                           if not math.isfinite(v))
+            raise ValueError(f"action component {name} is {v}; it must be finite")
         return (-1.0 if steer < -1.0 else (1.0 if steer > 1.0 else steer),
                 0.0 if accel < 0.0 else (1.0 if accel > 1.0 else accel),
                 0.0 if brake < 0.0 else (1.0 if brake > 1.0 else brake))
 
     def _observe(self, steer, grip_use):
         car = self._car
-        x, y, speed_x, speed_y, wheel_spin, rpm = car_readings(SCALAR_XP, car, steer)
+        x, y, speed_x, speed_y, wheel_spin, rpm = car_readings(car, steer)
         yaw = wrap_pi(car.yaw)
         self._piece, s, offset, heading = self.track.locate(x, y, hint=self._piece)
         track_pos = offset / self._half_width
@@ -1749,7 +1744,7 @@ class TorcsEnv(gym.Env):
             "lap_times": list(self._lap_times),
             "racePos": 1, "opponents": self._no_opponents.copy(), "damage": 0.0,
             "pose": self._last_pose,
-            "reward_terms": {k: float(v) for k, v in terms.items()},
+            "reward_terms": terms,
             "grip_use": grip_use,
         }
         if self._field is not None:
@@ -1800,9 +1795,9 @@ class TorcsEnv(gym.Env):
         return terminated, truncated
 
     # -- compete mode: the field of cars ---------------------------------------------------
-    # Every car is a scalar CarState advanced by car_advance(SCALAR_XP, ...), the very code of
-    # training mode: for 10 cars that is 2.4x cheaper than one NUMPY_XP call over all of them
-    # (numpy pays ~1 us per operation whatever the array size; the substep has ~95).
+    # Every car is a CarState advanced by car_advance, the very code of training mode, one car
+    # at a time: numpy over all 10 cars would not be cheaper (it pays ~1 us per operation
+    # whatever the array size, and a substep has ~70).
     def _reset_field(self):
         """Ours and the opponents on the starting grid, at rest; opponents' skills shuffled."""
         n, rng, length = self.n_opponents + 1, self.np_random, self.track.length
@@ -1814,7 +1809,7 @@ class TorcsEnv(gym.Env):
         jitter[:, 0] = 0.0                                               # ours stands exactly
         s0 = -(self._grid_behind[place] + jitter[0])
         d0 = self._grid_offset[place] + jitter[1]
-        cars = [CarState(SCALAR_XP, *self.track.point_at(float(s), float(d)))
+        cars = [CarState(*self.track.point_at(float(s), float(d)))
                 for s, d in zip(s0.tolist(), d0.tolist())]
         drivers = ScriptedDrivers(self.track, [self._skill_of[k] for k in names], self.control_dt)
         drivers.reset(d0[1:])
@@ -1862,7 +1857,7 @@ class TorcsEnv(gym.Env):
         grip_use = 0.0
         for c, car in enumerate(cars):
             if c not in close:
-                use = car_advance(SCALAR_XP, car, tan_steer[c], accels[c], brakes[c],
+                use = car_advance(car, tan_steer[c], accels[c], brakes[c],
                                   *surface[c], dt, n_sub)
                 if c == 0:
                     grip_use = use
@@ -1875,7 +1870,7 @@ class TorcsEnv(gym.Env):
             now = {c: (cars[c].x, cars[c].y, cars[c].yaw, cars[c].vx, cars[c].vy) for c in close}
             k = self._chunk(pairs, now, accel_bound, remaining)
             for c in close:
-                use = car_advance(SCALAR_XP, cars[c], *controls[c], dt, k)
+                use = car_advance(cars[c], *controls[c], dt, k)
                 if c == 0 and use > grip_use:
                     grip_use = use
             remaining -= k
@@ -1942,20 +1937,24 @@ class TorcsEnv(gym.Env):
         logs = {c: [] for c in close}
         grip_use = None
         for c in close:
-            use = car_advance(SCALAR_XP, cars[c], *controls[c], dt, n_sub, pose_log=logs[c])
+            use = car_advance(cars[c], *controls[c], dt, n_sub, pose_log=logs[c])
             if c == 0:
                 grip_use = use
         done, now = 0, start
         while done < n_sub:
             done += self._chunk(pairs, now, accel_bound, n_sub - done)
             now = {c: logs[c][done - 1] for c in close}
-            cg = {c: _cg_pose(*now[c][:3]) for c in close}
-            if any(math.hypot(cg[a][0] - cg[b][0], cg[a][1] - cg[b][1]) < 2.0 * CG_RADIUS
-                   and rectangle_overlap(*cg[a], *cg[b])[0] > 0.0 for a, b in pairs):
-                for c, values in saved.items():
-                    for k, v in zip(CarState.__slots__, values):
-                        setattr(cars[c], k, v)
-                return False
+            for a, b in pairs:
+                (xa, ya, yawa, _, _), (xb, yb, yawb, _, _) = now[a], now[b]
+                if math.hypot(xa - xb, ya - yb) >= _APART_M:
+                    continue
+                cg_a, cg_b = _cg_pose(xa, ya, yawa), _cg_pose(xb, yb, yawb)
+                if (math.hypot(cg_a[0] - cg_b[0], cg_a[1] - cg_b[1]) < 2.0 * CG_RADIUS
+                        and rectangle_overlap(*cg_a, *cg_b)[0] > 0.0):
+                    for c, values in saved.items():
+                        for k, v in zip(CarState.__slots__, values):
+                            setattr(cars[c], k, v)
+                    return False
         return grip_use
 
     def _resolve_contacts(self, pairs):
@@ -1970,6 +1969,8 @@ class TorcsEnv(gym.Env):
             pushed = False
             for a, b in pairs:
                 ca, cb = cars[a], cars[b]
+                if math.hypot(ca.x - cb.x, ca.y - cb.y) >= _APART_M:
+                    continue
                 pose_a, pose_b = _cg_pose(ca.x, ca.y, ca.yaw), _cg_pose(cb.x, cb.y, cb.yaw)
                 if math.hypot(pose_a[0] - pose_b[0], pose_a[1] - pose_b[1]) >= 2.0 * CG_RADIUS:
                     continue

@@ -273,6 +273,9 @@ def evaluate_final(cfg, track, policy, run_dir, label="best actor", race=True):
                             cfg.race_laps)
         race, arrays = drive_greedy(race_env, policy, episode_seed(cfg.seed, -2))
         overtakes = race_report(race, arrays)
+        start = arrays["race_dist"][0]
+        race["ahead_at_start"] = [skill for skill, d in zip(race_env.opponent_skills, start[1:])
+                                  if d > start[0]]
         write_npz(run_dir / "eval_race.npz", overtakes=overtakes, **arrays)
         summary["race"] = race
     write_json(run_dir / "summary.json", summary)
@@ -294,7 +297,8 @@ def format_summary(s):
         lines.append(f"  race from P{r['start_position']}: position after each lap "
                      f"{r['position_after_lap']}, final P{r['final_position']}, "
                      f"{r['overtakes']} overtakes, overtaken {r['times_overtaken']} times, "
-                     f"{r['collisions']} collisions, ended: {r['end_reason']}")
+                     f"{r['collisions']} collisions, ended: {r['end_reason']}; started behind "
+                     f"{', '.join(r['ahead_at_start'])}")
     return "\n".join(lines) + "\n"
 
 
@@ -402,9 +406,10 @@ def evaluate_periodic(agent, env, cfg, run_dir, state):
         state["best_score"] = list(score)
         agent.save_actor(run_dir / "actor_best.pt")
     state["n_evals"] += 1
-    print(f"  greedy eval: {m['laps']} laps, {m['distance_m']:.0f} m, "
-          f"best lap {m['best_lap_s'] or '-'} s, {m['mean_speed_kmh']:.1f} km/h, "
-          f"{m['end_reason']}{'  (new best)' if best else ''}", flush=True)
+    lap = f"{m['best_lap_s']:.2f}" if m["best_lap_s"] else "-"
+    print(f"  greedy eval: {m['laps']} laps, {m['distance_m']:.0f} m, best lap {lap} s, "
+          f"{m['mean_speed_kmh']:.1f} km/h, {m['end_reason']}{'  (new best)' if best else ''}",
+          flush=True)
     return {"episode": state["episode"], "env_steps": state["env_steps"], "laps": m["laps"],
             "distance_m": round(m["distance_m"], 1), "best_lap_s": m["best_lap_s"] or "",
             "mean_speed_kmh": round(m["mean_speed_kmh"], 2), "end_reason": m["end_reason"],

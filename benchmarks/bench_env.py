@@ -59,10 +59,10 @@ def time_parts(steps, repeats):
         if terminated or truncated:
             _, info = env.reset()
     track, angles, car = env.track, env.angles_deg, env._car
-    xp, n_sub, dt = torcs_env.SCALAR_XP, env._n_sub, env.physics_dt
+    n_sub, dt = env._n_sub, env.physics_dt
     parts = {
         f"car_advance ({n_sub} substeps)": lambda x, y, yaw, p: torcs_env.car_advance(
-            xp, car, 0.01, 0.5, 0.0, 1.0, torcs_env.ROLLING_RESISTANCE, dt, n_sub),
+            car, 0.01, 0.5, 0.0, 1.0, torcs_env.ROLLING_RESISTANCE, dt, n_sub),
         "Track.locate (hint)": lambda x, y, yaw, p: track.locate(x, y, hint=p),
         "Track.rangefinders (hint)": lambda x, y, yaw, p: track.rangefinders(
             x, y, yaw, angles, torcs_env.RANGE_MAX, hint=p),

@@ -46,10 +46,12 @@ def races(seed, n):
     results = [s["race"] for s in evaluate(seed, "races", "--mode", "compete",
                                             "--eval-episodes", str(n))]
     finals = [r["final_position"] for r in results]
+    led = [1 in r["position_after_lap"][:2] for r in results]
+    pro_ahead = ["pro" in r["ahead_at_start"] for r in results]
     return (f"  seed {seed}: final positions {finals} (median P{sorted(finals)[n // 2]}); "
             f"raced all laps in {sum(r['end_reason'] == 'max_laps' for r in results)}/{n}; "
-            f"led after lap 1 or 2 in "
-            f"{sum(1 in r['position_after_lap'][:2] for r in results)}/{n}; "
+            f"led after lap 1 or 2 in {sum(led)}/{n} ({sum(l and p for l, p in zip(led, pro_ahead))}"
+            f" of the {sum(pro_ahead)} with a pro starting ahead); "
             f"collisions {[r['collisions'] for r in results]}")
 
 

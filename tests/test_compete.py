@@ -70,7 +70,7 @@ def hold_opponents_still(env):
 def place(env, k, s, offset):
     """Put car k (0 = ours) at rest at arc length s and offset, heading along the track."""
     x, y, heading = env.track.point_at(s, offset)
-    env._field["cars"][k].__init__(E.SCALAR_XP, x, y, heading)
+    env._field["cars"][k].__init__(x, y, heading)
 
 
 # ---------------------------------------------------------------------------

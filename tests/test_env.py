@@ -9,8 +9,6 @@ from gymnasium.utils.env_checker import check_env
 
 import torcs_env as E
 
-XP = E.SCALAR_XP
-
 
 def stadium(width=40.0):
     """A wide two-straight, two-hairpin loop (anticlockwise) where a car can U-turn on tarmac."""
@@ -41,13 +39,13 @@ def fit_circle(xs, ys):
 
 @pytest.mark.parametrize("steer", [0.5, -1.0])
 def test_low_speed_circle_has_the_kinematic_radius(steer):
-    car = E.CarState(XP, 0.0, 0.0, 0.0)
+    car = E.CarState(0.0, 0.0, 0.0)
     car.vx = 2.0                                  # rolling at 2 m/s, far below the grip limit
     tan_steer = math.tan(steer * E.STEER_LOCK)
     xs, ys = [], []
     for _ in range(1500):
         accel = 0.1 if math.hypot(car.vx, car.vy) < 2.0 else 0.0      # hold about 2 m/s
-        E.car_advance(XP, car, tan_steer, accel, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
+        E.car_advance(car, tan_steer, accel, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
         xs.append(car.x)
         ys.append(car.y)
     assert 1.5 < math.hypot(car.vx, car.vy) < 2.5
@@ -58,14 +56,14 @@ def test_low_speed_circle_has_the_kinematic_radius(steer):
 
 def test_tyres_never_exceed_the_grip_limit():
     rng = np.random.default_rng(0)
-    car = E.CarState(XP, 0.0, 0.0, 0.0)
+    car = E.CarState(0.0, 0.0, 0.0)
     car.vx = 40.0
     log = []
     for _ in range(3000):                         # random 0.2 s actions, on and off the tarmac
         steer, accel, brake = rng.uniform(-1, 1), rng.uniform(0, 1), rng.uniform(0, 1) ** 3
         grip = 1.0 if rng.random() < 0.8 else E.OFF_TRACK_GRIP
         n_before = len(log)
-        use = E.car_advance(XP, car, math.tan(steer * E.STEER_LOCK), accel, brake, grip,
+        use = E.car_advance(car, math.tan(steer * E.STEER_LOCK), accel, brake, grip,
                             E.ROLLING_RESISTANCE, 0.02, 10, log)
         assert len(log) == n_before + 10
         assert use == max(a / lim for a, lim in log[-10:])
@@ -79,9 +77,9 @@ def test_tyres_never_exceed_the_grip_limit():
 
 def test_grip_limit_is_the_friction_circle_with_downforce():
     for speed, grip in ((0.0, 1.0), (30.0, 1.0), (60.0, E.OFF_TRACK_GRIP)):
-        car = E.CarState(XP, 0.0, 0.0, 0.3)
+        car = E.CarState(0.0, 0.0, 0.3)
         car.vx, car.vy = speed * math.cos(0.3), speed * math.sin(0.3)
-        E.car_advance(XP, car, 0.0, 0.0, 0.0, grip, 0.0, 0.02)
+        E.car_advance(car, 0.0, 0.0, 0.0, grip, 0.0, 0.02)
         u = speed * (1.0 - E.DRAG_PER_MASS * 0.02 * speed)           # after the substep's drag
         assert car.a_limit == pytest.approx(
             E.TYRE_MU * grip * (E.G + E.DOWNFORCE_PER_MASS * u * u), rel=1e-12)
@@ -90,21 +88,21 @@ def test_grip_limit_is_the_friction_circle_with_downforce():
 
 
 def test_fast_car_at_full_lock_slides_and_slow_car_does_not():
-    fast = E.CarState(XP, 0.0, 0.0, 0.0)
+    fast = E.CarState(0.0, 0.0, 0.0)
     fast.vx = 30.0                                # 108 km/h at 21 degrees would need 130 m/s^2
-    slow = E.CarState(XP, 0.0, 0.0, 0.0)
+    slow = E.CarState(0.0, 0.0, 0.0)
     slow.vx = 8.0                                 # 29 km/h at 5 degrees needs 2 m/s^2
     max_fast = max_slow = 0.0
     tan_full, tan_small = math.tan(E.STEER_LOCK), math.tan(0.25 * E.STEER_LOCK)
     for _ in range(50):
-        E.car_advance(XP, fast, tan_full, 0.3, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
-        E.car_advance(XP, slow, tan_small, 0.1, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
+        E.car_advance(fast, tan_full, 0.3, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
+        E.car_advance(slow, tan_small, 0.1, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
         max_fast = max(max_fast, abs(rear_slip(fast)))
         max_slow = max(max_slow, abs(rear_slip(slow)))
     assert max_fast > 5.0                         # m/s of sideways sliding
     assert max_slow < 1e-9
     # and speedY at the CG is then just the kinematic bicycle's yaw_rate * CG_TO_REAR
-    speed_y = E.car_readings(XP, slow, 0.25)[3]
+    speed_y = E.car_readings(slow, 0.25)[3]
     assert speed_y == pytest.approx(slow.yaw_rate * E.CG_TO_REAR, rel=1e-9)
 
 
@@ -121,9 +119,9 @@ def test_env_reports_sliding_through_speed_y_and_grip_use():
 
 def test_off_the_tarmac_grip_is_lower_and_drag_higher():
     def coast(grip, rolling):
-        car = E.CarState(XP, 0.0, 0.0, 0.0)
+        car = E.CarState(0.0, 0.0, 0.0)
         car.vx = 20.0
-        E.car_advance(XP, car, 0.0, 0.0, 0.0, grip, rolling, 0.02, 100)     # 2 s, pedals up
+        E.car_advance(car, 0.0, 0.0, 0.0, grip, rolling, 0.02, 100)     # 2 s, pedals up
         return car.vx, car.a_limit
     v_on, limit_on = coast(1.0, E.ROLLING_RESISTANCE)
     v_off, limit_off = coast(E.OFF_TRACK_GRIP, E.OFF_TRACK_ROLLING)
@@ -139,28 +137,6 @@ def test_off_the_tarmac_grip_is_lower_and_drag_higher():
         if terminated:
             break
     assert abs(info["trackPos"]) > 1 and not env._on_track
-
-
-def test_numpy_backend_steps_many_cars_like_the_scalar_one():
-    """Compete mode can step all cars at once through NUMPY_XP: same physics, same numbers."""
-    yaw = np.array([0.0, 1.0, -2.0])
-    steer, accel, brake = np.array([1.0, 0.2, -0.5]), np.array([1.0, 0.3, 0.0]), np.array([0, 0, 0.4])
-    cars = E.CarState(E.NUMPY_XP, np.array([0.0, 10.0, 20.0]), np.zeros(3), yaw)
-    cars.vx, cars.vy = 30 * np.cos(yaw), 30 * np.sin(yaw)
-    singles = []
-    for i in range(3):
-        c = E.CarState(XP, 10.0 * i, 0.0, float(yaw[i]))
-        c.vx, c.vy = float(cars.vx[i]), float(cars.vy[i])
-        singles.append(c)
-    for _ in range(20):
-        E.car_advance(E.NUMPY_XP, cars, np.tan(steer * E.STEER_LOCK), accel, brake, np.ones(3),
-                      np.full(3, E.ROLLING_RESISTANCE), 0.02, 10)
-        for i, c in enumerate(singles):
-            E.car_advance(XP, c, math.tan(steer[i] * E.STEER_LOCK), accel[i], brake[i], 1.0,
-                          E.ROLLING_RESISTANCE, 0.02, 10)
-    for name in ("x", "y", "yaw", "vx", "vy", "gear", "rpm", "a_tyre"):
-        np.testing.assert_allclose(getattr(cars, name), [getattr(c, name) for c in singles],
-                                   rtol=1e-9, atol=1e-9, err_msg=name)
 
 
 def test_gearbox_engine_and_wheels():

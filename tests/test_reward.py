@@ -57,7 +57,8 @@ def test_arrays_broadcast_elementwise(literal_sin):
         for j in range(5):
             expected = reward(float(vx[i, j]), float(angle[i, j]), float(pos[j]), alpha=0.7,
                               beta=1.3, gamma=0.4, literal_sin=literal_sin)
-            assert out[i, j] == pytest.approx(expected, abs=1e-12)
+            # plain floats take math's path, arrays numpy's: the same numbers, bit for bit
+            assert type(expected) is float and out[i, j] == expected
     sin = np.sin(angle) if literal_sin else np.abs(np.sin(angle))
     direct = vx * np.cos(angle) - 0.7 * vx * sin - 0.4 * np.abs(pos) - 1.3 * vx * np.abs(pos)
     np.testing.assert_allclose(out, direct, rtol=0, atol=1e-12)

@@ -1,9 +1,11 @@
 """train.py and plot.py end to end (§4.1-4.2): tiny runs in a temporary folder."""
 import csv
+import json
 
 import pytest
 
 import plot
+import torcs_env
 import train
 
 # Small networks keep these end-to-end runs to seconds; the paper's sizes are tested in test_ddpg.
@@ -33,6 +35,10 @@ def test_smoke_train_then_plot(tmp_path):
     assert list(rows[0]) == train.CSV_COLUMNS
     assert int(rows[-1]["env_steps"]) == sum(int(r["steps"]) for r in rows)
     assert all(0 < int(r["steps"]) <= 40 for r in rows)
+    race = json.loads((run_dir / "summary.json").read_text())["race"]
+    # from 5th on the grid: the 4 cars that start ahead, by skill
+    assert race["start_position"] == 5 and len(race["ahead_at_start"]) == 4
+    assert set(race["ahead_at_start"]) <= set(torcs_env.SKILL_NAMES)
     plot.main([str(run_dir)])
     for f in ("fig4_training.png", "fig3_track.png"):
         assert (run_dir / f).stat().st_size > 10_000, f
