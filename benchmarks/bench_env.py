@@ -113,11 +113,13 @@ def main(argv=None):
     print(f"{args.steps} steps x {args.repeats} repeats, medians (gym.make, same run)")
     for name, rate in medians.items():
         print(f"  {name:<34} {rate:9.0f} steps/s   {1e6 / rate:7.1f} us/step")
-    ratio = medians["Pendulum-v1"] / medians["TorcsAalborg-v0 train"]
-    print(f"  train-mode step / Pendulum-v1 step = {ratio:.2f}  (target <= 5)")
-    for name in ("TorcsAalborg-v0 compete", race):
+    for name, target in (("TorcsAalborg-v0 train", 5), ("TorcsAalborg-v0 compete", 15),
+                         (race, 15)):
         ratio = medians["Pendulum-v1"] / medians[name]
-        print(f"  {name[16:]:<22} step / Pendulum-v1 step = {ratio:.2f}  (target <= 15)")
+        # the same ratio within each repeat (neighbouring timings), to show the spread
+        each = sorted(p / t for p, t in zip(rates["Pendulum-v1"], rates[name]))
+        print(f"  {name[16:]:<22} step / Pendulum-v1 step = {ratio:.2f}  (target <= {target}; "
+              f"per repeat {each[0]:.2f} .. {each[-1]:.2f})")
     print("where a training step's time goes (median us per call):")
     for name, us in time_parts(min(args.steps, 2000), args.repeats).items():
         print(f"  {name:<30} {us:7.1f}")
