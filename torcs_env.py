@@ -12,7 +12,7 @@ train on a laptop CPU.  Its parts, in order:
   heading), ``point_at`` (the inverse), ``curvature_at`` and ``rangefinders`` (exact ray /
   edge-polyline distances, the SCR ``track`` sensor).
 - Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-circle grip limit (downforce,
-  engine, gears, brakes, drag), ``car_advance``, written once for floats or numpy arrays.
+  engine, gears, brakes, drag), ``car_advance``, one car at a time on plain floats.
 - Sensors: the reference implementation's 29-value observation (§3.3, Table 1) and SCR's
   conventions.
 - Compete mode (§4.2: "9 other competitors", ours "ranking at 5 at beginning"): TORCS's
