@@ -944,6 +944,8 @@ def car_advance(car, tan_steer, accel, brake, grip, rolling, dt, n_substeps=1,
             extra = yaw_rate_kin - turn
             extra = -SLIDE_YAW_RATE if extra < -SLIDE_YAW_RATE else (
                 SLIDE_YAW_RATE if extra > SLIDE_YAW_RATE else extra)
+            # not simply turn + extra: this order of operations is the one the committed
+            # results were made with, and it rounds differently
             yaw_rate = yaw_rate_kin + ((turn + extra) - yaw_rate_kin)
             yaw = yaw + yaw_rate * dt
             cos_yaw, sin_yaw = cos(yaw), sin(yaw)
@@ -1347,6 +1349,17 @@ def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
 def _cg_pose(x, y, yaw):
     """(x, y, yaw) of the CG, the centre of its rectangle, of a car whose rear axle is at x, y."""
     return x + CG_TO_REAR * math.cos(yaw), y + CG_TO_REAR * math.sin(yaw), yaw
+
+
+def _near_cg_poses(xa, ya, yawa, xb, yb, yawb):
+    """The broad phase for two cars given by their rear-axle poses: their CG poses if the CGs'
+    circles meet (the rectangles may overlap), else None."""
+    if math.hypot(xa - xb, ya - yb) >= _APART_M:
+        return None
+    cg_a, cg_b = _cg_pose(xa, ya, yawa), _cg_pose(xb, yb, yawb)
+    if math.hypot(cg_a[0] - cg_b[0], cg_a[1] - cg_b[1]) >= 2.0 * CG_RADIUS:
+        return None
+    return cg_a, cg_b
 
 
 def opponents_sensor(x, y, yaw, xs, ys):
@@ -1945,12 +1958,8 @@ class TorcsEnv(gym.Env):
             done += self._chunk(pairs, now, accel_bound, n_sub - done)
             now = {c: logs[c][done - 1] for c in close}
             for a, b in pairs:
-                (xa, ya, yawa, _, _), (xb, yb, yawb, _, _) = now[a], now[b]
-                if math.hypot(xa - xb, ya - yb) >= _APART_M:
-                    continue
-                cg_a, cg_b = _cg_pose(xa, ya, yawa), _cg_pose(xb, yb, yawb)
-                if (math.hypot(cg_a[0] - cg_b[0], cg_a[1] - cg_b[1]) < 2.0 * CG_RADIUS
-                        and rectangle_overlap(*cg_a, *cg_b)[0] > 0.0):
+                near = _near_cg_poses(*now[a][:3], *now[b][:3])
+                if near is not None and rectangle_overlap(*near[0], *near[1])[0] > 0.0:
                     for c, values in saved.items():
                         for k, v in zip(CarState.__slots__, values):
                             setattr(cars[c], k, v)
@@ -1969,12 +1978,10 @@ class TorcsEnv(gym.Env):
             pushed = False
             for a, b in pairs:
                 ca, cb = cars[a], cars[b]
-                if math.hypot(ca.x - cb.x, ca.y - cb.y) >= _APART_M:
+                near = _near_cg_poses(ca.x, ca.y, ca.yaw, cb.x, cb.y, cb.yaw)
+                if near is None:
                     continue
-                pose_a, pose_b = _cg_pose(ca.x, ca.y, ca.yaw), _cg_pose(cb.x, cb.y, cb.yaw)
-                if math.hypot(pose_a[0] - pose_b[0], pose_a[1] - pose_b[1]) >= 2.0 * CG_RADIUS:
-                    continue
-                depth, nx, ny = rectangle_overlap(*pose_a, *pose_b)
+                depth, nx, ny = rectangle_overlap(*near[0], *near[1])
                 if sweep == 0 and (depth > 0.0 or ((a, b) in before and depth > -CONTACT_HOLD_M)):
                     touching.add((a, b))
                     if a == 0 and (a, b) not in before:

@@ -47,6 +47,24 @@ def steps_per_second(env, actions, steer_to_axis, hold_kmh=None):
     return len(actions) / (time.perf_counter() - t0)
 
 
+def drivers_share(actions):
+    """us per compete-mode step spent in the 9 scripted drivers, and the whole step's us."""
+    spent, act = [], torcs_env.ScriptedDrivers.act
+
+    def timed(self, *args):
+        t0 = time.perf_counter()
+        out = act(self, *args)
+        spent.append(time.perf_counter() - t0)
+        return out
+
+    torcs_env.ScriptedDrivers.act = timed
+    try:
+        rate = steps_per_second(torcs_env.TorcsEnv(mode="compete"), actions, True)
+    finally:
+        torcs_env.ScriptedDrivers.act = act
+    return statistics.mean(spent) * 1e6, 1e6 / rate
+
+
 def time_parts(steps, repeats):
     """Median us per call of a training step's parts, on poses of a real drive."""
     env = torcs_env.TorcsEnv()
@@ -123,6 +141,8 @@ def main(argv=None):
     print("where a training step's time goes (median us per call):")
     for name, us in time_parts(min(args.steps, 2000), args.repeats).items():
         print(f"  {name:<30} {us:7.1f}")
+    drivers, step = drivers_share(train_actions)
+    print(f"compete mode: the 9 drivers' decisions {drivers:.0f} us of a {step:.0f} us step")
 
 
 if __name__ == "__main__":
