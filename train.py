@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ddpg import DDPG, DDPGConfig
-from torcs_env import Track, TorcsEnv
+from torcs_env import SKILL_NAMES, Track, TorcsEnv, default_field
 
 RUNS = Path("runs")
 
@@ -63,6 +63,7 @@ class TrainConfig:
     eval_max_steps: int = 2_500     # bound on one greedy drive
     checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C and at the end)
     device: str = "cpu"
+    opponents: tuple | None = None  # compete mode's field, skill names; None: the default 9
     # Overrides of ddpg.DDPGConfig (whose defaults are §4.1's). Why these two: see README.
     ddpg: dict = field(default_factory=lambda: {"epsilon_decay_steps": 10_000,
                                                 "stochastic_brake": True})
@@ -140,8 +141,10 @@ def load_track(spec, source="--track"):
 
 
 def make_env(cfg, track, mode, max_steps, max_laps):
+    field = {} if mode == "train" or cfg.opponents is None else {
+        "n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
     return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt,
-                    max_steps=max_steps, max_laps=max_laps)
+                    max_steps=max_steps, max_laps=max_laps, **field)
 
 
 def episode_seed(seed, episode):
@@ -455,6 +458,9 @@ def parse_args(argv):
                    help="start every training episode on the start line, as TORCS does")
     p.add_argument("--start-kmh", type=float, default=d.random_start_kmh,
                    help="random starts: highest starting speed (0: at rest)")
+    p.add_argument("--opponents", type=lambda s: tuple(s.split(",")), metavar="SKILL,...",
+                   help=f"compete mode's field, from 5th: 4 to 39 of {', '.join(SKILL_NAMES)} "
+                        f"(default: {','.join(default_field(9))})")
     p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
     a = p.parse_args(argv)
@@ -469,6 +475,10 @@ def parse_args(argv):
         p.error(f"--device must be 'cpu' or 'cuda[:N]', got {a.device!r}")
     if a.device.startswith("cuda") and not torch.cuda.is_available():
         p.error(f"--device {a.device}: this torch build has no CUDA device")
+    if a.opponents is not None and (not 4 <= len(a.opponents) <= 39
+                                    or not set(a.opponents) <= set(SKILL_NAMES)):
+        p.error(f"--opponents: expected 4 to 39 comma-separated names from "
+                f"{', '.join(SKILL_NAMES)} (ours starts 5th), got {','.join(a.opponents)!r}")
     a.ddpg = dict(parse_override(p, kv) for kv in a.ddpg)
     return a
 
@@ -505,6 +515,7 @@ def main(argv=None):
     cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
                       device=a.device, updates_per_step=a.updates_per_step,
                       random_start=not a.fixed_start, random_start_kmh=a.start_kmh,
+                      opponents=a.opponents,
                       ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
     if a.eval:
         return evaluate_only(cfg, a)

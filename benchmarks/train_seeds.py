@@ -9,11 +9,16 @@ gives, per seed: the first training episode that completed a lap and the wall-cl
 ended, the best greedy lap time, the greedy mean speed, the race result from 5th and the
 collisions, plus the run's total minutes. With --races N each seed's best actor also races N
 times from 5th (the grid shuffled by N different seeds); with --gtrack it also drives G-Track 1
-(../shared/torcs-tracks/g-track-1.xml), a track it never saw.
+(../shared/torcs-tracks/g-track-1.xml), a track it never saw. --opponents races another field
+(train.py's flag), for example the default one with its two pros made semi-pros:
+
+    python benchmarks/train_seeds.py --report --races 10 \
+        --opponents semi-pro,semi-pro,semi-pro,semi-pro,amateur,amateur,rookie,rookie,novice
 """
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -37,14 +42,16 @@ def run_seed(seed):
 def evaluate(seed, name, *flags):
     """train.py --eval of a seed's best actor; the summaries it writes."""
     out = RUNS / f"{name}-seed{seed}"
+    shutil.rmtree(out, ignore_errors=True)      # no summaries left from an earlier evaluation
     subprocess.run([sys.executable, "train.py", "--eval", str(RUNS / f"seed{seed}" / "actor_best.pt"),
                     "--run-dir", str(out), *flags], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     return [json.loads(p.read_text()) for p in sorted(out.glob("**/summary.json"))]
 
 
-def races(seed, n):
-    results = [s["race"] for s in evaluate(seed, "races", "--mode", "compete",
-                                            "--eval-episodes", str(n))]
+def races(seed, n, opponents=None):
+    field = ["--opponents", opponents] if opponents else []
+    results = [s["race"] for s in evaluate(seed, "races" if not opponents else "races-field",
+                                            "--mode", "compete", "--eval-episodes", str(n), *field)]
     finals = [r["final_position"] for r in results]
     led = [1 in r["position_after_lap"][:2] for r in results]
     pro_ahead = ["pro" in r["ahead_at_start"] for r in results]
@@ -93,6 +100,7 @@ def main():
     p.add_argument("--gtrack", action="store_true", help="also evaluate on G-Track 1")
     p.add_argument("--races", type=int, default=0, help="races per seed's best actor")
     p.add_argument("--runs-dir", type=Path, help="where the seed<k> runs live (default runs/)")
+    p.add_argument("--opponents", help="the races' field, as train.py --opponents")
     a = p.parse_args()
     global RUNS
     RUNS = (a.runs_dir or ROOT / "runs").resolve()
@@ -107,9 +115,10 @@ def main():
     rows = [seed_row(s) for s in a.seeds]
     print(markdown(rows))
     if a.races:
-        print(f"\n{a.races} races from 5th per seed's best actor (3 laps, 9 scripted cars):")
+        field = a.opponents or "the default 9 scripted cars"
+        print(f"\n{a.races} races from 5th per seed's best actor (3 laps, {field}):")
         for s in a.seeds:
-            print(races(s, a.races))
+            print(races(s, a.races, a.opponents))
     if a.gtrack and GTRACK.is_file():
         print("\nG-Track 1 (unseen), greedy, best actor of each seed:")
         for s in a.seeds:

@@ -77,3 +77,18 @@ def test_eval_rejects_a_corrupt_checkpoint(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(SystemExit, match="--eval"):
         train.main(["--eval", str(bad), "--run-dir", str(tmp_path / "e")])
+
+
+def test_opponents_flag_sets_the_race_field(tmp_path, capsys):
+    args = train.parse_args(["--opponents", "novice,rookie,novice,rookie,novice"])
+    cfg = train.TrainConfig(opponents=args.opponents)
+    # through config.json and back, as --resume reads it
+    cfg = train.TrainConfig(**json.loads(json.dumps(train.dataclasses.asdict(cfg))))
+    env = train.make_env(cfg, torcs_env.Track.aalborg(), "compete", 10, 1)
+    assert env.n_opponents == 5
+    assert sorted(env.opponent_skill_names) == ["novice"] * 3 + ["rookie"] * 2
+    assert train.make_env(train.TrainConfig(), env.track, "compete", 10, 1).n_opponents == 9
+    for bad in ("pro,pro,pro", "pro,pro,pro,champion"):
+        with pytest.raises(SystemExit):
+            train.parse_args(["--opponents", bad])
+        assert "--opponents: expected 4 to 39" in capsys.readouterr().err
