@@ -51,6 +51,7 @@ class TrainConfig:
     seed: int = 0
     episodes: int = 200             # §4.2: "about 200 episodes"
     total_steps: int = 60_000       # budget over all episodes (0.2 s each): keeps a run < 30 min
+    min_steps: int = 20_000         # ... and a floor: past `episodes` until this many steps
     max_episode_steps: int = 2_500  # per-episode bound (the paper's 60000 would take hours)
     max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
     random_start: bool = True       # each training episode starts at a random point ...
@@ -309,8 +310,16 @@ def format_summary(s):
 # The training loop, with checkpoints, Ctrl-C and resume
 # ---------------------------------------------------------------------------
 
+def run_done(cfg, episodes, env_steps):
+    """Whether a run has had its episodes (and at least min_steps), or its total_steps."""
+    return ((episodes >= cfg.episodes and env_steps >= cfg.min_steps)
+            or env_steps >= cfg.total_steps)
+
+
 def progress_line(cfg, row, elapsed, sps):
-    done = max(row["episode"] / cfg.episodes, row["env_steps"] / cfg.total_steps)
+    ep, steps = row["episode"], row["env_steps"]
+    done = max(min(ep / cfg.episodes, steps / cfg.min_steps if cfg.min_steps else 1.0),
+               steps / cfg.total_steps)
     left = elapsed * (1 - done) / done if done > 0 else float("nan")
     return (f"ep {row['episode']:4d}/{cfg.episodes} | steps {row['steps']:5d} | "
             f"return {row['total_reward']:9.1f} | dist {row['distance_m']:7.0f} m | "
@@ -363,8 +372,7 @@ def train(cfg, run_dir, resume=False):
     old_handler = signal.signal(signal.SIGINT, on_sigint)
     t0 = time.perf_counter() - state["wall_s"]
     try:
-        while (state["episode"] < cfg.episodes and state["env_steps"] < cfg.total_steps
-               and not interrupted):
+        while not run_done(cfg, state["episode"], state["env_steps"]) and not interrupted:
             ep = state["episode"] + 1
             t_ep = time.perf_counter()
             budget = min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"])
@@ -379,7 +387,7 @@ def train(cfg, run_dir, resume=False):
             sps = row["steps"] / (time.perf_counter() - t_ep)
             print(progress_line(cfg, row, state["wall_s"], sps), flush=True)
 
-            last = ep == cfg.episodes or state["env_steps"] >= cfg.total_steps
+            last = run_done(cfg, ep, state["env_steps"])
             if ep % cfg.eval_every == 0 or last:
                 evals.append(evaluate_periodic(agent, eval_env, cfg, run_dir, state))
                 write_csv(run_dir / "evals.csv", EVAL_COLUMNS, evals)
@@ -436,6 +444,9 @@ def parse_args(argv):
     p.add_argument("--episodes", type=int, help=f"training episodes (default {d.episodes})")
     p.add_argument("--total-steps", type=int,
                    help=f"environment steps over all episodes (default {d.total_steps})")
+    p.add_argument("--min-steps", type=int,
+                   help=f"go on past --episodes until this many steps (default {d.min_steps}; "
+                        f"0: stop at --episodes)")
     p.add_argument("--max-episode-steps", type=int,
                    help=f"bound on one episode (default {d.max_episode_steps})")
     p.add_argument("--eval-max-steps", type=int,
@@ -465,8 +476,10 @@ def parse_args(argv):
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
     a = p.parse_args(argv)
     for name in BUDGETS + ("eval_episodes", "updates_per_step"):
-        if getattr(a, name) is not None and getattr(a, name) <= 0:
-            p.error(f"--{name.replace('_', '-')} must be positive, got {getattr(a, name)}")
+        value, floor = getattr(a, name), 0 if name == "min_steps" else 1
+        if value is not None and value < floor:
+            p.error(f"--{name.replace('_', '-')} must be {'>= 0' if floor == 0 else 'positive'}"
+                    f", got {value}")
     if not 0 <= a.start_kmh <= 300:
         p.error(f"--start-kmh must be in [0, 300], got {a.start_kmh}")
     if not a.control_dt > 0:
@@ -494,7 +507,7 @@ def parse_override(parser, kv):
         return name, value
 
 
-BUDGETS = ("episodes", "total_steps", "max_episode_steps", "eval_max_steps")
+BUDGETS = ("episodes", "total_steps", "min_steps", "max_episode_steps", "eval_max_steps")
 
 
 def budgets_given(a):

@@ -9,8 +9,9 @@ import torcs_env
 import train
 
 # Small networks keep these end-to-end runs to seconds; the paper's sizes are tested in test_ddpg.
-TINY = ["--episodes", "2", "--max-episode-steps", "40", "--eval-max-steps", "30",
-        "--seed", "3", "--ddpg", "hidden1=32", "--ddpg", "hidden2=64", "--ddpg", "num_threads=1"]
+TINY = ["--episodes", "2", "--min-steps", "0", "--max-episode-steps", "40",
+        "--eval-max-steps", "30", "--seed", "3",
+        "--ddpg", "hidden1=32", "--ddpg", "hidden2=64", "--ddpg", "num_threads=1"]
 
 
 def rows_of(run_dir, drop=("wall_s",)):
@@ -59,10 +60,23 @@ def test_resume_continues_steps_and_csv(tmp_path):
     assert resumed == straight
 
 
+def test_min_steps_extends_a_run_of_short_episodes(tmp_path):
+    rows = rows_of(run(tmp_path, "floor", "--min-steps", "100", "--max-episode-steps", "20"))
+    steps = [int(r["env_steps"]) for r in rows]
+    # past the 2 episodes asked for, and no further than the first episode that reaches 100
+    assert len(rows) > 2 and steps[-1] >= 100 and steps[-2] < 100
+    cfg = train.TrainConfig(episodes=200, min_steps=20_000, total_steps=60_000)
+    assert not train.run_done(cfg, 200, 19_999) and train.run_done(cfg, 200, 20_000)
+    assert not train.run_done(cfg, 199, 59_999) and train.run_done(cfg, 3, 60_000)
+
+
 def test_bad_flags_give_clear_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train.main(["--episodes", "0"])
     assert "--episodes must be positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--min-steps", "-1"])
+    assert "--min-steps must be >= 0" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="neither 'aalborg' nor"):
         train.main(TINY + ["--track", str(tmp_path / "nope.xml"), "--run-dir", str(tmp_path / "x")])
     with pytest.raises(SystemExit, match="missing config.json"):
