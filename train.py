@@ -321,7 +321,8 @@ def progress_line(cfg, row, elapsed, sps):
     done = max(min(ep / cfg.episodes, steps / cfg.min_steps if cfg.min_steps else 1.0),
                steps / cfg.total_steps)
     left = elapsed * (1 - done) / done if done > 0 else float("nan")
-    return (f"ep {row['episode']:4d}/{cfg.episodes} | steps {row['steps']:5d} | "
+    past = "+" if ep > cfg.episodes else " "         # past `episodes`, held by min_steps
+    return (f"ep {ep:4d}/{cfg.episodes}{past}| steps {row['steps']:5d} | "
             f"return {row['total_reward']:9.1f} | dist {row['distance_m']:7.0f} m | "
             f"speed {row['mean_speed_kmh']:5.1f} km/h | laps {row['laps']} | "
             f"{row['end_reason']:<11} | {sps:5.0f} steps/s | "
