@@ -142,10 +142,10 @@ def load_track(spec, source="--track"):
 
 
 def make_env(cfg, track, mode, max_steps, max_laps):
-    field = {} if mode == "train" or cfg.opponents is None else {
+    opponents = {} if mode == "train" or cfg.opponents is None else {
         "n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
     return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt,
-                    max_steps=max_steps, max_laps=max_laps, **field)
+                    max_steps=max_steps, max_laps=max_laps, **opponents)
 
 
 def episode_seed(seed, episode):
