@@ -33,9 +33,16 @@ import numpy as np
 import torch
 
 from ddpg import DDPG, DDPGConfig
-from torcs_env import SKILL_NAMES, Track, TorcsEnv, default_field
+from torcs_env import SKILL_NAMES, Track, TorcsEnv
 
 RUNS = Path("runs")
+
+# §4.2's race field. The paper's car "easily" overtook its 9 TORCS robots and led after one or
+# two laps, so they were slower than it; the three slowest skill levels (amateur, rookie and
+# novice: 98.6, 105.6 and 116.4 s a lap alone) stand in for them. The environment's own default
+# field also holds pros and semi-pros (89.0 and 92.8 s), as fast as our actors or faster:
+# `--opponents` races it or any other (README, Results, has both).
+PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
 
 
 # ---------------------------------------------------------------------------
@@ -64,7 +71,7 @@ class TrainConfig:
     eval_max_steps: int = 2_500     # bound on one greedy drive
     checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C and at the end)
     device: str = "cpu"
-    opponents: tuple | None = None  # compete mode's field, skill names; None: the default 9
+    opponents: tuple | None = PAPER_FIELD  # compete mode's field; None: TorcsEnv's default
     # Overrides of ddpg.DDPGConfig (whose defaults are §4.1's). Why these two: see README.
     ddpg: dict = field(default_factory=lambda: {"epsilon_decay_steps": 10_000,
                                                 "stochastic_brake": True})
@@ -472,7 +479,7 @@ def parse_args(argv):
                    help="random starts: highest starting speed (0: at rest)")
     p.add_argument("--opponents", type=lambda s: tuple(s.split(",")), metavar="SKILL,...",
                    help=f"compete mode's field, from 5th: 4 to 39 of {', '.join(SKILL_NAMES)} "
-                        f"(default: {','.join(default_field(9))})")
+                        f"(default: {','.join(d.opponents)})")
     p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
     a = p.parse_args(argv)
@@ -529,7 +536,7 @@ def main(argv=None):
     cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
                       device=a.device, updates_per_step=a.updates_per_step,
                       random_start=not a.fixed_start, random_start_kmh=a.start_kmh,
-                      opponents=a.opponents,
+                      opponents=a.opponents or TrainConfig.opponents,
                       ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
     if a.eval:
         return evaluate_only(cfg, a)
