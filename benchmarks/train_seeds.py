@@ -10,10 +10,11 @@ ended, the best greedy lap time, the greedy mean speed, the race result from 5th
 collisions, plus the run's total minutes. With --races N each seed's best actor also races N
 times from 5th (the grid shuffled by N different seeds); with --gtrack it also drives G-Track 1
 (../shared/torcs-tracks/g-track-1.xml), a track it never saw. --opponents races another field
-(train.py's flag), for example the default one with its two pros made semi-pros:
+(train.py's flag; its default is train.PAPER_FIELD), for example TorcsEnv's own field, which
+holds the two fastest levels too:
 
     python benchmarks/train_seeds.py --report --races 10 \
-        --opponents semi-pro,semi-pro,semi-pro,semi-pro,amateur,amateur,rookie,rookie,novice
+        --opponents pro,pro,semi-pro,semi-pro,amateur,amateur,rookie,rookie,novice
 """
 import argparse
 import csv
@@ -24,6 +25,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from torcs_env import SKILL_NAMES  # noqa: E402
+from train import PAPER_FIELD  # noqa: E402
+
 GTRACK = ROOT.parent / "shared" / "torcs-tracks" / "g-track-1.xml"
 RUNS = ROOT / "runs"
 
@@ -54,12 +59,14 @@ def races(seed, n, opponents=None):
                                             "--mode", "compete", "--eval-episodes", str(n), *field)]
     finals = [r["final_position"] for r in results]
     led = [1 in r["position_after_lap"][:2] for r in results]
-    pro_ahead = ["pro" in r["ahead_at_start"] for r in results]
+    # Leading is passing the fastest of the 4 cars that start ahead, so the count goes by it.
+    fastest = [min(r["ahead_at_start"], key=SKILL_NAMES.index) for r in results]
+    by_fastest = ", ".join(f"{k} {sum(l for l, f in zip(led, fastest) if f == k)}/{fastest.count(k)}"
+                           for k in SKILL_NAMES if k in fastest)
     return (f"  seed {seed}: final positions {finals} (median P{sorted(finals)[n // 2]}); "
             f"raced all laps in {sum(r['end_reason'] == 'max_laps' for r in results)}/{n}; "
-            f"led after lap 1 or 2 in {sum(led)}/{n} ({sum(l and p for l, p in zip(led, pro_ahead))}"
-            f" of the {sum(pro_ahead)} with a pro starting ahead); "
-            f"collisions {[r['collisions'] for r in results]}")
+            f"led after lap 1 or 2 in {sum(led)}/{n} (by the fastest car starting ahead: "
+            f"{by_fastest}); collisions {[r['collisions'] for r in results]}")
 
 
 def seed_row(seed):
@@ -115,7 +122,7 @@ def main():
     rows = [seed_row(s) for s in a.seeds]
     print(markdown(rows))
     if a.races:
-        field = a.opponents or "the default 9 scripted cars"
+        field = a.opponents or f"train.py's default field, {','.join(PAPER_FIELD)}"
         print(f"\n{a.races} races from 5th per seed's best actor (3 laps, {field}):")
         for s in a.seeds:
             print(races(s, a.races, a.opponents))

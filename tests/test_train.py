@@ -39,7 +39,7 @@ def test_smoke_train_then_plot(tmp_path):
     race = json.loads((run_dir / "summary.json").read_text())["race"]
     # from 5th on the grid: the 4 cars that start ahead, by skill
     assert race["start_position"] == 5 and len(race["ahead_at_start"]) == 4
-    assert set(race["ahead_at_start"]) <= set(torcs_env.SKILL_NAMES)
+    assert set(race["ahead_at_start"]) <= set(train.PAPER_FIELD)     # the default field
     plot.main([str(run_dir)])
     for f in ("fig4_training.png", "fig3_track.png"):
         assert (run_dir / f).stat().st_size > 10_000, f
@@ -101,7 +101,11 @@ def test_opponents_flag_sets_the_race_field(tmp_path, capsys):
     env = train.make_env(cfg, torcs_env.Track.aalborg(), "compete", 10, 1)
     assert env.n_opponents == 5
     assert sorted(env.opponent_skill_names) == ["novice"] * 3 + ["rookie"] * 2
-    assert train.make_env(train.TrainConfig(), env.track, "compete", 10, 1).n_opponents == 9
+    # the default: §4.2's field of the three slowest levels; None: the environment's own field
+    paper = train.make_env(train.TrainConfig(), env.track, "compete", 10, 1)
+    assert sorted(paper.opponent_skill_names) == sorted(["amateur", "rookie", "novice"] * 3)
+    own = train.make_env(train.TrainConfig(opponents=None), env.track, "compete", 10, 1)
+    assert own.opponent_skill_names == torcs_env.default_field(9) and "pro" in own.opponent_skill_names
     for bad in ("pro,pro,pro", "pro,pro,pro,champion"):
         with pytest.raises(SystemExit):
             train.parse_args(["--opponents", bad])
