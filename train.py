@@ -8,8 +8,9 @@
 §4.1 gives the hyperparameters (the defaults of ``ddpg.DDPGConfig``); §4.2 the protocol: about
 200 training episodes on Aalborg with no other cars, each ending when the car leaves the track
 or faces backwards, then an evaluation in compete mode against 9 computer-driven cars, starting
-5th. Where the paper leaves an episode unbounded (60000 iterations), this script bounds it by a
-step and a lap budget so the whole run fits a laptop's half hour (see the README's deviations).
+5th (cars slower than ours, as the paper's were: ``PAPER_FIELD``). Where the paper leaves an
+episode unbounded (60000 iterations), this script bounds it by a step and a lap budget so the
+whole run fits a laptop's half hour (see the README's deviations).
 
 Every run writes to ``runs/<name>/``: config.json, episodes.csv (one row per episode),
 evals.csv (the periodic greedy evaluations that choose the best actor), checkpoint.pt (all that
@@ -41,7 +42,7 @@ RUNS = Path("runs")
 # two laps, so they were slower than it; the three slowest skill levels (amateur, rookie and
 # novice: 98.6, 105.6 and 116.4 s a lap alone) stand in for them. The environment's own default
 # field also holds pros and semi-pros (89.0 and 92.8 s), as fast as our actors or faster:
-# `--opponents` races it or any other (README, Results, has both).
+# `--opponents` races it or any other (the README's Results have both).
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
 
 
