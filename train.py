@@ -479,7 +479,7 @@ def parse_args(argv):
     p.add_argument("--start-kmh", type=float, default=d.random_start_kmh,
                    help="random starts: highest starting speed (0: at rest)")
     p.add_argument("--opponents", type=lambda s: tuple(s.split(",")), metavar="SKILL,...",
-                   help=f"compete mode's field, from 5th: 4 to 39 of {', '.join(SKILL_NAMES)} "
+                   default=d.opponents, help=f"compete mode's field, from 5th: 4 to 39 of {', '.join(SKILL_NAMES)} "
                         f"(default: {','.join(d.opponents)})")
     p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
@@ -497,8 +497,7 @@ def parse_args(argv):
         p.error(f"--device must be 'cpu' or 'cuda[:N]', got {a.device!r}")
     if a.device.startswith("cuda") and not torch.cuda.is_available():
         p.error(f"--device {a.device}: this torch build has no CUDA device")
-    if a.opponents is not None and (not 4 <= len(a.opponents) <= 39
-                                    or not set(a.opponents) <= set(SKILL_NAMES)):
+    if not 4 <= len(a.opponents) <= 39 or not set(a.opponents) <= set(SKILL_NAMES):
         p.error(f"--opponents: expected 4 to 39 comma-separated names from "
                 f"{', '.join(SKILL_NAMES)} (ours starts 5th), got {','.join(a.opponents)!r}")
     a.ddpg = dict(parse_override(p, kv) for kv in a.ddpg)
@@ -537,7 +536,7 @@ def main(argv=None):
     cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
                       device=a.device, updates_per_step=a.updates_per_step,
                       random_start=not a.fixed_start, random_start_kmh=a.start_kmh,
-                      opponents=a.opponents or TrainConfig.opponents,
+                      opponents=a.opponents,
                       ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
     if a.eval:
         return evaluate_only(cfg, a)
