@@ -1,18 +1,16 @@
-"""The figures of §4.2, rebuilt from a run folder written by train.py.
+"""§4.2's figures, drawn from train.py's run folders, and the measured checks of its claims.
 
-    python plot.py RUN_DIR      # default: the newest folder under runs/, else results/
+    python plot.py [RUN_DIR ...]    # default: the newest folder in runs/, else results/seed0
 
-writes into RUN_DIR, with no display needed:
-
-* fig4_training.png  Figure 4: per training episode, (top) mean speed (km/h) and mean per-step
-                     reward, (middle) total distance and total reward, (bottom) variance of the
-                     distance from the centre and episode length in steps.
-* fig3_track.png     Figure 3(a): the track with start line and direction and the greedy lap's
-                     path coloured by speed; below it, speed, throttle and brake along the lap
-                     against the track's curvature (where the car lifts off before corners).
-* fig5_overtake.png  Figure 5: 12 consecutive top-down frames around a real overtake in the
-                     compete-mode race (ours blue, the car passed orange).
-* race.gif           one lap of the race, top down.
+writes into the (first) run folder, with no display needed:
+    fig5_training.png  Figure 5, "Model performance in episodes": the paper's three rows of
+                       training curves, one line per RUN_DIR (seed)
+    fig3_track.png     Figure 3: Aalborg, the greedy lap coloured by speed; speed, throttle and
+                       brake along it against the track's curvature
+    fig4_overtake.png  Figure 4: 12 frames of our car (blue) passing a competitor (orange)
+    race.gif           the race from 5th, following our car
+and prints the measured checks of §4.2's claims: does the car lift off before corners, does it
+brake with the throttle still open, where do its overtakes happen.
 """
 import argparse
 import csv
@@ -22,281 +20,296 @@ from pathlib import Path
 
 import matplotlib
 
-matplotlib.use("Agg")  # files only: works on a machine with no display
+matplotlib.use("Agg")  # files only: no display needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from torcs_env import CAR_LENGTH, CAR_WIDTH  # noqa: E402
-from train import load_track  # noqa: E402
+from train import TrainConfig, load_track  # noqa: E402
 
-OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.55"
-COMMITTED_RUN = Path(__file__).resolve().parent / "results" / "seed2"
+OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.6"
+CORNER_RADIUS_M = 100.0  # corners: arcs tighter than this (Aalborg's are 12-67 m, its bends 123+)
+BEFORE_M, AFTER_M = 60.0, 100.0  # "before a corner": its last 60 m; "after": 100 m past its exit
+PANELS = [("mean_speed_kmh", "(top) mean speed (km/h)"),      # Figure 5's rows, the paper's
+          ("mean_step_reward", "mean reward per step (eq. 10, m/s)"),
+          ("distance_m", "(mid) total distance (m)"), ("total_reward", "total reward (m/s·steps)"),
+          ("var_dist_from_center_m2", "(bottom) var. dist. from centre (m$^2$)"),
+          ("steps", "episode length (steps)")]
 
-
-# ---------------------------------------------------------------------------
-# Reading a run folder
-# ---------------------------------------------------------------------------
-
-def read_episodes(run_dir):
-    path = run_dir / "episodes.csv"
-    if not path.is_file():
-        raise SystemExit(f"{run_dir}: no episodes.csv; is this a train.py run folder?")
+# -------- Reading a run folder -------------------------------------------------------------------
+def read_table(path):
+    """A CSV file as columns: float arrays where every value parses, else strings."""
+    def column(values):
+        try:
+            return np.array([float(v) if v else np.nan for v in values])
+        except ValueError:
+            return np.array(values)
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    if not rows:
-        raise SystemExit(f"{path}: no episodes recorded yet")
-    cols = ("episode", "mean_speed_kmh", "mean_step_reward", "distance_m", "total_reward",
-            "var_dist_from_center_m2", "steps")
+    return {k: column([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+
+def read_run(run_dir):
+    """What a run folder holds: its config, episodes and evals (None in an --eval folder) and
+    the final evaluation's drives (None until the run has ended)."""
+    if not (run_dir / "config.json").is_file():
+        raise SystemExit(f"{run_dir}: no config.json; not a train.py run folder")
     try:
-        return {c: np.array([float(r[c]) for r in rows]) for c in cols}
-    except (KeyError, ValueError) as e:
-        raise SystemExit(f"{path}: malformed episodes.csv ({e})")
+        cfg = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f"{run_dir / 'config.json'}: not a train.py config ({e})")
+    run = {"dir": run_dir, "cfg": cfg}
+    for name in ("episodes", "evals"):
+        path = run_dir / f"{name}.csv"
+        run[name] = read_table(path) if path.is_file() else None
+    needed = {"episode", "end_reason", "epsilon"} | {col for col, _ in PANELS}
+    if run["episodes"] is not None and (missing := needed - set(run["episodes"])):
+        raise SystemExit(f"{run_dir / 'episodes.csv'}: no episodes, or not train.py's (no "
+                         f"{', '.join(sorted(missing))})")
+    for name in ("alone", "race"):
+        path = run_dir / f"eval_{name}.npz"
+        run[name] = dict(np.load(path)) if path.is_file() else None
+    return run
 
+# -------- Figure 5: training curves --------------------------------------------------------------
 
-def config_of(run_dir):
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise SystemExit(f"{run_dir}: no config.json; is this a train.py run folder?")
-    return json.loads(path.read_text())
-
-
-def load_npz(path):
-    return dict(np.load(path)) if path.is_file() else None
-
-
-# ---------------------------------------------------------------------------
-# Figure 4: training curves
-# ---------------------------------------------------------------------------
-
-def paired_axes(ax, x, left, right, left_label, right_label):
-    ax.plot(x, left, color="tab:blue", lw=1)
-    ax.set_ylabel(left_label, color="tab:blue")
-    twin = ax.twinx()
-    twin.plot(x, right, color="tab:red", lw=1)
-    twin.set_ylabel(right_label, color="tab:red")
-
-
-def fig4_training(ep, out):
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    x = ep["episode"]
-    paired_axes(axes[0], x, ep["mean_speed_kmh"], ep["mean_step_reward"],
-                "mean speed (km/h)", "mean reward per step")
-    paired_axes(axes[1], x, ep["distance_m"], ep["total_reward"],
-                "total distance (m)", "total reward")
-    paired_axes(axes[2], x, ep["var_dist_from_center_m2"], ep["steps"],
-                "var. dist. from centre (m$^2$)", "episode length (steps)")
-    axes[2].set_xlabel("episode")
-    axes[0].set_title("Model performance in episodes (paper Figure 4)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
+def fig5_training(runs, track, out):
+    """One line per run; dashed: the first episode the one-lap bound ended (from there it caps
+    distance, reward and steps), dotted: where epsilon reaches 0; on the distance panel the
+    greedy selection drives of evals.csv."""
+    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    for i, run in enumerate(runs):
+        ep, ev, color, seed = run["episodes"], run["evals"], f"C{i}", f"seed {run['cfg'].seed}"
+        marks = [(ep["episode"][ep["end_reason"] == "max_laps"][:1], "--", "first episode the "
+                  "lap bound ended"), (ep["episode"][ep["epsilon"] <= 0][:1], ":", "epsilon is 0")]
+        for ax, (col, ylabel) in zip(axes.flat, PANELS):
+            ax.plot(ep["episode"], ep[col], color=color, lw=0.8, label=seed)
+            for x, style, what in marks:
+                for x in x:
+                    ax.axvline(x, color=color, ls=style, lw=1.2, label=f"{seed}: {what} ({x:.0f})")
+            ax.set_ylabel(ylabel)
+        if ev:
+            axes[1, 0].scatter(ev["episode"], ev["distance_m"], s=8, marker="x", color=color,
+                               alpha=0.5, label=f"{seed}: greedy selection drives (evals.csv)")
+    axes[1, 0].axhline(track.length, color="0.4", lw=0.6, label=f"one lap ({track.length:.0f} m)")
+    for ax in axes[2]:
+        ax.set_xlabel("training episode")
+    handles, labels = axes[1, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(f"Figure 5: Model performance in episodes (training mode, {track.name})")
+    fig.tight_layout(rect=(0, 0.01 + 0.018 * -(-len(labels) // 3), 1, 0.97))
+    fig.savefig(out, dpi=100)
     plt.close(fig)
 
-
-# ---------------------------------------------------------------------------
-# Figure 3: the track and the greedy lap
-# ---------------------------------------------------------------------------
+# -------- Figure 3: the track and the greedy lap -------------------------------------------------
+def corners(track):
+    """Arc lengths (m) on a 1 m grid, whether each is in a corner, and the corners' entries and
+    exits."""
+    s = np.arange(0.0, track.length, 1.0)
+    tight = np.abs(track.curvature_at(s)) > 1 / CORNER_RADIUS_M
+    return s, tight, s[tight & ~np.roll(tight, 1)], s[~tight & np.roll(tight, 1)]
 
 def draw_track(ax, track):
     for edge in (track.left, track.right):
-        closed = np.vstack([edge, edge[:1]])
-        ax.plot(closed[:, 0], closed[:, 1], color="0.25", lw=0.8)
+        ax.plot(*np.vstack([edge, edge[:1]]).T, color="0.3", lw=0.8)
     ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-
 
 def fig3_track(track, alone, out):
-    fig = plt.figure(figsize=(9, 10))
-    ax = fig.add_axes([0.05, 0.38, 0.9, 0.58])
+    """The map, with start line and direction, and the final evaluation's fastest greedy lap
+    coloured by speed; below it speed, throttle and brake along that lap, against curvature."""
+    fig = plt.figure(figsize=(10, 12))
+    ax = fig.add_axes([0.08, 0.43, 0.8, 0.52])
     draw_track(ax, track)
     x0, y0, h0 = track.point_at(0.0)
-    normal = np.array([-np.sin(h0), np.cos(h0)]) * track.width / 2
-    ax.plot([x0 - normal[0], x0 + normal[0]], [y0 - normal[1], y0 + normal[1]], "k", lw=3)
-    ax.annotate("", xy=(x0 + 60 * np.cos(h0), y0 + 60 * np.sin(h0)), xytext=(x0, y0),
-                arrowprops=dict(arrowstyle="->", lw=2))
-    ax.text(x0, y0 - 25, "start", ha="center")
-    ax.set_title(f"{track.name}: {track.length:.0f} m; greedy drive coloured by speed")
-    if alone is None:
-        fig.savefig(out, dpi=110)
-        plt.close(fig)
-        return
-    lap = alone["lap"] == 0                      # the first lap
-    pose, v = alone["pose"][lap], alone["speed_kmh"][lap]
+    n = np.array([-np.sin(h0), np.cos(h0)]) * track.width / 2
+    ax.plot([x0 - n[0], x0 + n[0]], [y0 - n[1], y0 + n[1]], "k", lw=3)
+    ax.annotate("start", xy=(x0 + 80 * np.cos(h0), y0 + 80 * np.sin(h0)), xytext=(x0, y0 - 40),
+                arrowprops=dict(arrowstyle="->", lw=2), ha="center")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    laps = int(alone["lap"].max())
+    if laps:                            # the fastest lap: the fewest steps
+        k = 1 + int(np.argmin([np.sum(alone["lap"] == j) for j in range(laps)]))
+        lap, which = alone["lap"] == k - 1, (f"greedy lap {k} of {laps} (the fastest) of the "
+                                             f"final evaluation, from the start line at rest")
+    else:
+        lap, which = alone["lap"] == 0, "the final evaluation's greedy drive (it laps no lap)"
+    ax.set_title(f"Figure 3: {track.name}, {track.length:.0f} m\n{which}")
+    pose, v, a, s = (alone[key][lap] for key in ("pose", "speedX", "action", "distFromStart"))
     sc = ax.scatter(pose[:, 0], pose[:, 1], c=v, s=6, cmap="viridis", zorder=3)
-    fig.colorbar(sc, ax=ax, shrink=0.6, label="speed (km/h)")
-
-    s = alone["s"][lap]
-    a = alone["action"][lap]
-    ax2 = fig.add_axes([0.08, 0.06, 0.8, 0.26])
-    v_top = max(float(v.max()), 1.0)
-    ax2.plot(s, v / v_top, label=f"speed / {v_top:.0f} km/h", color="tab:blue")
-    ax2.plot(s, a[:, 1], label="throttle", color="tab:green", lw=0.9)
-    ax2.plot(s, a[:, 2], label="brake", color="tab:red", lw=0.9)
-    kappa = np.abs(track.curvature_at(s))
-    ax2.fill_between(s, 0, kappa / np.abs(track.curvature).max(), color="0.8",
-                     label="|curvature| (scaled)")
-    ax2.set_xlabel("distance from start (m)")
-    ax2.set_xlim(0, track.length)
-    ax2.legend(loc="upper right", fontsize=8, ncol=4)
-    fig.savefig(out, dpi=110)
+    fig.colorbar(sc, ax=ax, shrink=0.7, label="speed (km/h)")
+    grid, tight, entries, _ = corners(track)
+    speed_ax = fig.add_axes([0.08, 0.23, 0.78, 0.14])
+    pedal_ax = fig.add_axes([0.08, 0.05, 0.78, 0.14], sharex=speed_ax)
+    speed_ax.plot(s, v, color="tab:blue", label="speed")
+    speed_ax.set_ylabel("speed (km/h)")
+    kappa = speed_ax.twinx()
+    kappa.fill_between(grid, 0, np.abs(track.curvature_at(grid)), color="0.85", label="|curvature|")
+    kappa.set_ylabel("|curvature| (1/m)")
+    speed_ax.set_zorder(kappa.get_zorder() + 1)
+    speed_ax.patch.set_visible(False)
+    pedal_ax.plot(s, a[:, 1], color="tab:green", lw=0.9, label="throttle")
+    pedal_ax.plot(s, a[:, 2], color="tab:red", lw=0.9, label="brake")
+    pedal_ax.fill_between(grid, 0, 1.05 * tight, color="0.88", step="mid",
+                          label=f"corner (R < {CORNER_RADIUS_M:.0f} m)")
+    for i, e in enumerate(entries):
+        pedal_ax.axvspan(e - BEFORE_M, e, color="gold", alpha=0.35, lw=0,
+                         label=None if i else f"{BEFORE_M:.0f} m before a corner")
+    pedal_ax.set_ylabel("pedal (0-1)")
+    pedal_ax.set_xlabel("distance from the start line (m)")
+    pedal_ax.set_xlim(0, track.length)
+    for panel, twin in ((speed_ax, kappa), (pedal_ax, None)):
+        handles = [h for axis in (panel, twin) if axis for h in axis.get_legend_handles_labels()[0]]
+        panel.legend(handles=handles, loc="lower left", bbox_to_anchor=(0, 1), ncol=4,
+                     fontsize=8, frameon=False)
+    fig.savefig(out, dpi=100)
     plt.close(fig)
 
+# -------- §4.2's claims, measured on the recorded drives -----------------------------------------
+def claims(track, alone, race):
+    """Throttle and brake in the 60 m before each corner against the straights; the share of
+    braking steps (brake > 0.1) with the throttle still open (> 0.1); where the overtakes that
+    held happened: in a corner, within 100 m after one, or elsewhere."""
+    grid, tight, entries, exits = corners(track)
+    out = {}
+    if alone is not None:
+        s, a = alone["distFromStart"], alone["action"]
+        at = np.searchsorted(grid, s % track.length, side="right") - 1
+        to_corner = np.min((entries[None] - s[:, None]) % track.length, axis=1, initial=np.inf)
+        before = to_corner < BEFORE_M
+        straight = (np.abs(track.curvature_at(s)) == 0) & ~before & ~tight[at]
+        braking = a[:, 2] > 0.1
+        mean = lambda x: float(x.mean()) if x.size else np.nan   # noqa: E731 (no steps: nan)
+        for name, i in (("throttle", 1), ("brake", 2)):
+            out[f"{name}_before_corners"] = mean(a[before & ~tight[at], i])
+            out[f"{name}_on_straights"] = mean(a[straight, i])
+        out["braking_with_throttle"] = mean(a[braking, 1] > 0.1)
+    if race is not None:
+        s = race["distFromStart"][race["overtakes"][:, 0]] % track.length
+        in_corner = tight[np.searchsorted(grid, s, side="right") - 1]
+        after = np.min((s[:, None] - exits[None]) % track.length, axis=1, initial=np.inf) < AFTER_M
+        out.update(overtakes_in_corner=int(in_corner.sum()),
+                   overtakes_after_corner=int((after & ~in_corner).sum()),
+                   overtakes_elsewhere=int((~after & ~in_corner).sum()))
+    return out
 
-def corner_entries(track, min_curvature=1 / 60):
-    """Arc lengths where a corner tighter than 60 m radius begins."""
-    tight = np.abs(track.curvature) >= min_curvature
-    return track.s[tight & ~np.roll(tight, 1)]
+def print_claims(c, where, hold_s):
+    print(f"§4.2's claims, measured on {where}:")
+    if "throttle_before_corners" in c:
+        print(f"  lifts off before corners? mean throttle {c['throttle_before_corners']:.2f} in "
+              f"the {BEFORE_M:.0f} m before corners (R < {CORNER_RADIUS_M:.0f} m) against "
+              f"{c['throttle_on_straights']:.2f} on straights; brake "
+              f"{c['brake_before_corners']:.2f} against {c['brake_on_straights']:.2f}")
+        print(f"  brakes with the throttle open? {c['braking_with_throttle']:.0%} of braking steps"
+              f" (brake > 0.1) have throttle > 0.1")
+    if "overtakes_in_corner" in c:
+        print(f"  overtakes held {hold_s:g} s: {c['overtakes_in_corner']} in a corner, "
+              f"{c['overtakes_after_corner']} within {AFTER_M:.0f} m after one, "
+              f"{c['overtakes_elsewhere']} elsewhere")
 
-
-def liftoff_stats(track, alone, before_m=60.0):
-    """§4.2's claim that the car lifts off before corners, as numbers from the greedy lap:
-    mean throttle and brake in the ``before_m`` metres before each tight corner, against the
-    rest of the straights."""
-    s, a = alone["s"], alone["action"]
-    to_corner = np.min((corner_entries(track)[None, :] - s[:, None]) % track.length, axis=1)
-    before = to_corner < before_m
-    straight = (np.abs(track.curvature_at(s)) == 0) & ~before
-    def mean(x):
-        return float(x.mean()) if x.size else float("nan")
-    return {"throttle_before_corners": mean(a[before, 1]),
-            "throttle_on_straights": mean(a[straight, 1]),
-            "brake_before_corners": mean(a[before, 2]),
-            "brake_on_straights": mean(a[straight, 2])}
-
-
-def overtake_places(track, race, after_m=100.0):
-    """Where the overtakes happened: in a corner, within ``after_m`` after one, or elsewhere."""
-    places = {"in a corner": 0, "after a corner": 0, "elsewhere": 0}
-    exits = track.s[(np.abs(track.curvature) > 0) & (np.roll(np.abs(track.curvature), -1) == 0)]
-    for step, _ in race["overtakes"]:
-        s = race["s"][step]
-        since_exit = np.min((s - exits) % track.length)
-        if abs(track.curvature_at(s)) > 0:
-            places["in a corner"] += 1
-        elif since_exit < after_m:
-            places["after a corner"] += 1
-        else:
-            places["elsewhere"] += 1
-    return places
-
-
-# ---------------------------------------------------------------------------
-# Figure 5 and the race animation: top-down frames of the compete-mode race
-# ---------------------------------------------------------------------------
-
-def car_corners(x, y, yaw):
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = CAR_LENGTH / 2, CAR_WIDTH / 2
-    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    return np.array([x, y]) + local @ np.array([[c, s], [-s, c]])
-
+# -------- Figure 4 and the race: top-down frames -------------------------------------------------
+def draw_cars(ax, poses, colors):
+    """Each car a CAR_LENGTH x CAR_WIDTH rectangle at its pose (x, y, yaw of its CG)."""
+    body = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [CAR_LENGTH / 2, CAR_WIDTH / 2]
+    for (x, y, yaw), color in zip(poses, colors):
+        c, s = np.cos(yaw), np.sin(yaw)
+        ax.add_patch(Polygon(body @ [[c, s], [-s, c]] + [x, y], fc=color, ec="k", lw=0.4, zorder=4))
 
 def race_poses(race):
-    """(steps, 10, 3) poses: ours first, then the nine opponents."""
-    return np.concatenate([race["pose"][:, None, :], race["opponent_poses"]], axis=1)
+    """(steps, 10, 3): ours first, then the opponents."""
+    return np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)
 
-
-def draw_cars(ax, poses, colors):
-    patches = []
-    for (x, y, yaw), col in zip(poses, colors):
-        p = Polygon(car_corners(x, y, yaw), closed=True, fc=col, ec="k", lw=0.5, zorder=4)
-        ax.add_patch(p)
-        patches.append(p)
-    return patches
-
-
-def fig5_overtake(track, race, dt, out):
-    """12 consecutive frames (one action apart) centred on the first overtake after the start's
-    first 10 s (passes off the grid are jostling, not overtakes), else on the first one."""
-    if race is None or len(race["overtakes"]) == 0:
-        return False
-    later = [o for o in race["overtakes"] if o[0] * dt >= 10.0]
-    step, passed = (later or race["overtakes"])[0]
+def fig4_overtake(track, race, dt, hold_s, out, stride=2):
+    """12 frames, stride steps apart, around the first overtake that held after the first 10 s
+    (passes off the grid are jostling), else the first; without one, the start."""
+    held = [o for o in race["overtakes"] if o[0] * dt >= 10] or list(race["overtakes"])
+    step, passed = held[0] if held else (0, -1)
     poses = race_poses(race)
-    frames = np.clip(np.arange(step - 6, step + 6), 0, len(poses) - 1)
+    frames = np.clip(step + stride * np.arange(-6, 6), 0, len(poses) - 1)
     colors = [OURS] + [PASSED if j == passed else OTHERS for j in range(poses.shape[1] - 1)]
-    fig, axes = plt.subplots(3, 4, figsize=(12, 9))
+    fig, axes = plt.subplots(3, 4, figsize=(12, 9.5))
     for ax, t in zip(axes.flat, frames):
         draw_track(ax, track)
         draw_cars(ax, poses[t], colors)
-        cx, cy = (poses[t, 0, :2] + poses[t, passed + 1, :2]) / 2
-        ax.set_xlim(cx - 35, cx + 35)
-        ax.set_ylim(cy - 35, cy + 35)
-        ax.set_title(f"t = {t * dt:.1f} s, P{int(race['race_pos'][t])}", fontsize=9)
-    fig.suptitle("Compete mode: our car (blue) overtakes a competitor (orange)")
+        cx, cy = poses[t, [0, passed + 1 if held else 0], :2].mean(axis=0)
+        ax.set_xlim(cx - 30, cx + 30)
+        ax.set_ylim(cy - 30, cy + 30)
+        ax.set_xticks([]), ax.set_yticks([])
+        heading = track.point_at(float(race["distFromStart"][t]))[2]
+        ax.annotate("", xy=(cx - 22 + 8 * np.cos(heading), cy + 22 + 8 * np.sin(heading)),
+                    xytext=(cx - 22, cy + 22), arrowprops=dict(arrowstyle="->", lw=1.5))
+        ax.plot([cx + 15, cx + 25], [cy - 26, cy - 26], "k", lw=2)
+        ax.text(cx + 20, cy - 25, "10 m", ha="center", va="bottom", fontsize=7)
+        ax.set_title(f"t = {t * dt:.1f} s, ours P{int(race['racePos'][t])}", fontsize=9)
+    fig.suptitle(f"Figure 4: compete mode, our car (blue) overtakes a "
+                 f"{race['opponent_skills'][passed]} (orange) and stays ahead {hold_s:g} s; frames "
+                 f"{stride * dt:.1f} s apart, arrow: direction of travel" if held else
+                 f"Figure 4: no overtake held {hold_s:g} s in this race: its start")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     plt.close(fig)
-    return True
 
-
-def race_gif(track, race, dt, out, every=2):
-    """One lap of the race, every ``every``-th action, the whole track in view."""
-    if race is None:
-        return False
+def race_gif(track, race, dt, out, every=5, view_m=70.0):
+    """The race, every `every`-th step: the whole track (left) and a view following our car."""
     poses = race_poses(race)
-    first_lap = np.flatnonzero(race["lap"] == 0)
-    fig, ax = plt.subplots(figsize=(6, 6))
-    draw_track(ax, track)
     colors = [OURS] + [OTHERS] * (poses.shape[1] - 1)
-    patches = draw_cars(ax, poses[0], colors)
-    title = ax.set_title("")
-
-    def update(t):
-        for p, (x, y, yaw) in zip(patches, poses[t]):
-            p.set_xy(car_corners(x, y, yaw))
-        title.set_text(f"t = {t * dt:5.1f} s   ours P{int(race['race_pos'][t])}")
-        return patches
-
-    anim = FuncAnimation(fig, update, frames=first_lap[::every], blit=False)
-    anim.save(out, writer=PillowWriter(fps=10))
+    fig = plt.figure(figsize=(8, 4.2), dpi=75)
+    whole, near = fig.add_axes([0.01, 0.02, 0.48, 0.86]), fig.add_axes([0.51, 0.02, 0.48, 0.86])
+    for ax in (whole, near):
+        draw_track(ax, track)
+        ax.set_xticks([]), ax.set_yticks([])
+    dots = whole.scatter(*poses[0, :, :2].T, s=[40] + [14] * (len(colors) - 1), c=colors, zorder=4)
+    text, frames = fig.text(0.5, 0.93, "", ha="center", family="monospace"), []
+    for t in range(0, len(poses), every):
+        dots.set_offsets(poses[t, :, :2])
+        for patch in near.patches[:]:
+            patch.remove()
+        draw_cars(near, poses[t], colors)
+        near.set_xlim(poses[t, 0, 0] - view_m / 2, poses[t, 0, 0] + view_m / 2)
+        near.set_ylim(poses[t, 0, 1] - view_m / 2, poses[t, 0, 1] + view_m / 2)
+        text.set_text(f"ours (blue): lap {int(race['lap'][t]) + 1}, P{int(race['racePos'][t])}, "
+                      f"{race['speedX'][t]:5.1f} km/h   t = {t * dt:5.1f} s")
+        fig.canvas.draw()
+        rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+        # one palette for every frame, no dithering: quantizing each frame anew is slow and big
+        frames.append(rgb.quantize(palette=frames[0], dither=Image.Dither.NONE) if frames
+                      else rgb.quantize(64))
+    frames[0].save(out, save_all=True, append_images=frames[1:], duration=100, loop=0)
     plt.close(fig)
-    return True
 
-
-# ---------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------
-
-def default_run_dir():
-    """The newest train.py folder under runs/ (a training or an --eval run), else the
-    committed run in results/."""
-    runs = sorted((p for p in Path("runs").glob("*") if (p / "config.json").is_file()),
-                  key=lambda p: (p / "config.json").stat().st_mtime)
-    return runs[-1] if runs else COMMITTED_RUN
-
+# -------- Command line ---------------------------------------------------------------------------
+def default_run_dirs():
+    """The newest train.py folder in runs/, else results/seed0, else whatever results/ holds."""
+    newest = sorted(Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)[-1:]
+    results = Path(__file__).resolve().parent / "results"
+    shipped = sorted(results.glob("*/config.json"), key=lambda p: p.parent.name != "seed0")[:1]
+    if not newest + shipped:
+        raise SystemExit("no run folder in runs/ or results/: give RUN_DIR")
+    return [(newest + shipped)[0].parent]
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="Rebuild the paper's Figures 3-5 from a run folder.")
-    p.add_argument("run_dir", nargs="?", type=Path, help="a train.py run folder")
-    a = p.parse_args(sys.argv[1:] if argv is None else argv)
-    run_dir = a.run_dir or default_run_dir()
-    if not run_dir.is_dir():
-        raise SystemExit(f"no such run folder: {run_dir}")
-    written = []
-    if (run_dir / "episodes.csv").is_file():
-        fig4_training(read_episodes(run_dir), run_dir / "fig4_training.png")
-        written.append("fig4_training.png")
-    cfg = config_of(run_dir)
-    track, dt = load_track(cfg["track"], source=run_dir / "config.json"), cfg["control_dt"]
-    alone = load_npz(run_dir / "eval_alone.npz")
-    fig3_track(track, alone, run_dir / "fig3_track.png")
-    written.append("fig3_track.png")
-    race = load_npz(run_dir / "eval_race.npz")
-    if alone is not None:
-        stats = liftoff_stats(track, alone)
-        print("greedy drive, throttle/brake before corners vs on straights: "
-              + ", ".join(f"{k} {v:.2f}" for k, v in stats.items()))
-    if race is not None:
-        print("overtakes: " + ", ".join(f"{k} {v}" for k, v in overtake_places(track, race).items()))
-    if fig5_overtake(track, race, dt, run_dir / "fig5_overtake.png"):
-        written.append("fig5_overtake.png")
-    if race_gif(track, race, dt, run_dir / "race.gif"):
-        written.append("race.gif")
-    print(f"wrote to {run_dir}: " + ", ".join(written))
-
+    p = argparse.ArgumentParser(description="Figures 3-5 of §4.2 from train.py run folders.")
+    p.add_argument("run_dirs", nargs="*", type=Path, metavar="RUN_DIR",
+                   help="run folders; Figure 5 draws each (seed), the rest the first")
+    runs = [read_run(d) for d in p.parse_args(argv).run_dirs or default_run_dirs()]
+    first, written = runs[0], []
+    cfg = first["cfg"]
+    track = load_track(cfg.track, f"{first['dir'] / 'config.json'}: track")
+    dt, hold_s = cfg.control_dt, cfg.overtake_hold_s
+    with_curves = [r for r in runs if r["episodes"] is not None]
+    if with_curves:
+        fig5_training(with_curves, track, first["dir"] / "fig5_training.png")
+        written.append("fig5_training.png")
+    if first["alone"] is not None:
+        fig3_track(track, first["alone"], first["dir"] / "fig3_track.png")
+        written.append("fig3_track.png")
+    if first["race"] is not None:
+        fig4_overtake(track, first["race"], dt, hold_s, first["dir"] / "fig4_overtake.png")
+        race_gif(track, first["race"], dt, first["dir"] / "race.gif")
+        written += ["fig4_overtake.png", "race.gif"]
+    print(f"wrote to {first['dir']}: {', '.join(written)}")
+    print_claims(claims(track, first["alone"], first["race"]), first["dir"], hold_s)
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

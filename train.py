@@ -1,28 +1,23 @@
-"""The experiment of §4.1-4.2: DDPG learns to drive Aalborg in training mode, then races.
+"""The experiment of §4.1-4.2: DDPG learns to drive Aalborg alone, then races 9 cars from 5th.
 
-    python train.py                      # the paper's experiment, about 200 episodes, < 30 min
-    python train.py --episodes 20        # a shorter run
-    python train.py --resume runs/NAME   # continue an interrupted run
+    python train.py                      # §4.2: 200 episodes (on until 20000 steps), the race
+    python train.py --episodes 20        # exactly 20 episodes;  --resume RUN_DIR continues one
     python train.py --eval results/actor_aalborg.pt --mode compete   # evaluate only
 
-§4.1 gives the hyperparameters (the defaults of ``ddpg.DDPGConfig``); §4.2 the protocol: about
-200 training episodes on Aalborg with no other cars, each ending when the car leaves the track
-or faces backwards, then an evaluation in compete mode against 9 computer-driven cars, starting
-5th (cars slower than ours, as the paper's were: ``PAPER_FIELD``). Where the paper leaves an
-episode unbounded (60000 iterations), this script bounds it by a step and a lap budget so the
-whole run fits a laptop's half hour (see the README's deviations).
-
-Every run writes to ``runs/<name>/``: config.json, episodes.csv (one row per episode),
-evals.csv (the periodic greedy evaluations that choose the best actor), checkpoint.pt (all that
-``--resume`` needs), actor_best.pt, actor_last.pt and, at the end, summary.json/summary.txt
-with the recorded evaluation drives (eval_alone.npz, eval_race.npz) that ``plot.py`` draws.
+§4.1's hyperparameters are ddpg.DDPGConfig's defaults. §4.2: about 200 episodes alone, each
+ending off the track or facing backwards (ours also after a lap or 2500 steps), then a race
+from 5th against 9 computer-driven cars. The best actor is chosen on drives the final
+evaluation does not use: greedy laps from three points round the track, at rest; the final
+evaluation starts on the line, two laps alone, then the race. A run folder holds config.json,
+episodes.csv, evals.csv (the selection drives), checkpoint.pt and trainer_state.json (for
+--resume), actor_best.pt, actor_last.pt and, at the end, summary.json, summary.txt and the
+drives plot.py draws, eval_alone.npz and eval_race.npz.
 """
 import argparse
 import csv
 import dataclasses
 import io
 import json
-import math
 import os
 import signal
 import sys
@@ -37,537 +32,367 @@ from ddpg import DDPG, DDPGConfig
 from torcs_env import SKILL_NAMES, Track, TorcsEnv
 
 RUNS = Path("runs")
-
-# §4.2's race field. The paper's car "easily" overtook its 9 TORCS robots and led after one or
-# two laps, so they were slower than it; the three slowest skill levels (amateur, rookie and
-# novice: 98.6, 105.6 and 116.4 s a lap alone) stand in for them. The environment's own default
-# field also holds pros and semi-pros (89.0 and 92.8 s), as fast as our actors or faster:
-# `--opponents` races it or any other (the README's Results have both).
+# §4.2's field. The paper's car "easily" overtook its 9 TORCS robots and led after one or two
+# laps, so they were slower than it: the three slowest skill levels stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
 
-
-# ---------------------------------------------------------------------------
-# Configuration
-# ---------------------------------------------------------------------------
+# -------- §4.1 Configuration ---------------------------------------------------------------------
+def flag(default, help, low=None):
+    """A field that is also a flag, --its-name; help shows defaults as {name}; low: least int."""
+    return field(default=default, metadata={"help": help, "low": low})
 
 @dataclass
 class TrainConfig:
-    """Every setting of a run; written to config.json so the run can be repeated exactly."""
-
-    track: str = "aalborg"          # "aalborg" (built in) or a path to a TORCS track XML file
-    mode: str = "train"             # "train": alone, as §4.2; "compete": among 9 computer cars
-    seed: int = 0
-    episodes: int = 200             # §4.2: "about 200 episodes"
-    total_steps: int = 60_000       # budget over all episodes (0.2 s each): keeps a run < 30 min
-    min_steps: int = 20_000         # ... and a floor: past `episodes` until this many steps
-    max_episode_steps: int = 2_500  # per-episode bound (the paper's 60000 would take hours)
-    max_episode_laps: int = 1       # a lap budget per episode: a car that laps well stops early
-    random_start: bool = True       # each training episode starts at a random point ...
-    random_start_kmh: float = 100.0  # ... at a random speed up to this (0: at rest)
-    updates_per_step: int = 3       # DDPG updates after each environment step (reference: 1)
-    control_dt: float = 0.2         # seconds of simulated time per action (the reference's rate)
-    eval_every: int = 2             # episodes between greedy evaluations choosing the best actor
-    eval_laps: int = 2              # laps of the greedy drives (alone); the race is race_laps
-    race_laps: int = 3              # §4.2 evaluates in compete mode; the paper reports 1-2 laps
-    eval_max_steps: int = 2_500     # bound on one greedy drive
-    checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C and at the end)
-    device: str = "cpu"
-    opponents: tuple | None = PAPER_FIELD  # compete mode's field; None: TorcsEnv's default
-    # Overrides of ddpg.DDPGConfig (whose defaults are §4.1's). Why these two: see README.
+    """Every setting of a run, written to config.json so that the run can be repeated."""
+    track: str = flag("aalborg", "'aalborg' (default) or a TORCS track XML file")
+    mode: str = flag("train", "train (default): alone, as §4.2; compete: in the race field "
+                     "(with --eval: the race)")
+    seed: int = flag(0, "seeds everything (default {seed})")
+    episodes: int = flag(200, "training episodes, §4.2's 'about 200' (default: {episodes}, "
+                         "and on until {min_steps} steps; an explicit N runs N episodes)", 1)
+    # 200 short early episodes hold too little experience to learn a lap: hence a step floor.
+    min_steps: int = flag(20_000, "on past --episodes until this many steps (default: "
+                          "{min_steps} without --episodes, 0 with it)", 0)
+    total_steps: int = flag(60_000, "the run's step budget (default {total_steps})", 1)
+    # Bounds on an episode, where §4.2 allows 60000 iterations (hours at 0.2 s a step).
+    max_episode_steps: int = flag(2_500, "default {max_episode_steps}, and one lap", 1)
+    max_episode_laps: int = 1
+    # A random start shows every corner at every speed from the first episodes, not only the
+    # hairpin 190 m after the line, where nearly every early episode ends.
+    fixed_start: bool = flag(False, "start each episode on the line at rest, as TORCS does")
+    start_kmh: float = flag(100.0, "random starts' top speed (default {start_kmh}; 0: rest)")
+    updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
+    control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
+    eval_every: int = 2             # episodes between the drives that choose actor_best.pt,
+    select_starts: tuple = (1 / 6, 1 / 2, 5 / 6)  # from these points (fractions of a lap)
+    eval_laps: int = 2              # the final evaluation: alone from the line at rest,
+    race_laps: int = 3              # then the race (the paper reports its first 1-2 laps)
+    eval_max_steps: int = flag(2_500, "bound on a greedy drive (default 2500; a race: x3)", 1)
+    overtake_hold_s: float = 3.0    # an overtake counts once ours has stayed ahead this long
+    checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C, at the end)
+    # One thread: torch's default, one per core, spins while it waits, so two runs on two
+    # cores slow each other about tenfold; with one thread each, they barely notice (README).
+    threads: int = flag(1, "torch intra-op threads (default 1; 0: torch's, one per core)", 0)
+    device: str = flag("cpu", "torch device (default {device})")
+    opponents: tuple = flag(PAPER_FIELD, "the race field: 4 to 39 of " + ", ".join(SKILL_NAMES)
+                            + " (default: 3 amateur, 3 rookie, 3 novice)")
+    # Overrides of ddpg.DDPGConfig (§4.1's values); why these two: README, deviation 5.
     ddpg: dict = field(default_factory=lambda: {"epsilon_decay_steps": 10_000,
                                                 "stochastic_brake": True})
 
+EPISODE_COLUMNS = ["episode", "steps", "total_reward", "mean_step_reward", "mean_speed_kmh",
+                   "distance_m", "var_dist_from_center_m2", "laps", "best_lap_s", "end_reason",
+                   "env_steps", "wall_s", "epsilon", "critic_loss", "actor_loss", "q_mean"]
+EVAL_COLUMNS = ["episode", "env_steps", "start_m", "laps", "distance_m", "time_s", "best_lap_s",
+                "mean_speed_kmh", "end_reason", "new_best"]
+BUDGETS = ("episodes", "min_steps", "total_steps", "max_episode_steps", "eval_max_steps")
 
-CSV_COLUMNS = [
-    "episode", "steps", "total_reward", "mean_step_reward", "mean_speed_kmh", "distance_m",
-    "var_dist_from_center_m2", "laps", "best_lap_s", "end_reason", "env_steps", "wall_s",
-    "critic_loss", "actor_loss", "q_mean",
-]
-EVAL_COLUMNS = ["episode", "env_steps", "laps", "distance_m", "best_lap_s", "mean_speed_kmh",
-                "end_reason", "best_so_far"]
-
-
-# ---------------------------------------------------------------------------
-# Files, written atomically: a crash or Ctrl-C never leaves half a file
-# ---------------------------------------------------------------------------
-
-def write_atomic(path, data):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data if isinstance(data, bytes) else data.encode())
-        f.flush()
-        os.fsync(f.fileno())
+# -------- Files ----------------------------------------------------------------------------------
+def save(path, obj, columns=None):
+    """Writes obj (.csv: rows of these columns; .json; .npz: arrays; .txt) through a temporary
+    file and os.replace, so that a crash or Ctrl-C never leaves half a file."""
+    buf = io.BytesIO() if path.suffix == ".npz" else io.StringIO()
+    if path.suffix == ".csv":
+        writer = csv.DictWriter(buf, columns, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader(), writer.writerows(obj)
+    elif path.suffix == ".npz":
+        np.savez_compressed(buf, **obj)
+    elif path.suffix == ".json":
+        json.dump(obj, buf, indent=2, default=lambda x: x.tolist())     # numpy numbers, arrays
+    else:
+        buf.write(obj)
+    data, tmp = buf.getvalue(), path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
     os.replace(tmp, path)
 
-
-def write_csv(path, columns, rows):
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    write_atomic(path, buf.getvalue())
-
-
-def read_csv(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def write_json(path, obj):
-    write_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def write_npz(path, **arrays):
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    write_atomic(path, buf.getvalue())
-
-
-# ---------------------------------------------------------------------------
-# Environment and agent
-# ---------------------------------------------------------------------------
-
-def load_track(spec, source="--track"):
-    """The track a run names ("aalborg" or a TORCS XML path); ``source`` says where, in errors."""
-    if spec == "aalborg":
-        return Track.aalborg()
-    path = Path(spec)
-    if not path.is_file():
-        raise SystemExit(f"{source}: {spec!r} is neither 'aalborg' nor an existing TORCS XML file")
+def checked(load, path, flag_name):
+    """load(path) (a checkpoint, an actor, a track); a missing or corrupt file ends the run with
+    an error that names the flag and the file."""
     try:
-        return Track.from_torcs_xml(path)
-    except ValueError as e:
-        raise SystemExit(f"{source}: {e}")
+        return load(path)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"{flag_name}: {e}" if str(path) in str(e) else f"{flag_name} {path}: {e}")
 
+# -------- §4.2 Aalborg, training and compete mode ------------------------------------------------
+def load_track(spec, source="--track"):
+    return Track.aalborg() if spec == "aalborg" else checked(Track.from_torcs_xml, spec, source)
 
 def make_env(cfg, track, mode, max_steps, max_laps):
-    opponents = {} if mode == "train" or cfg.opponents is None else {
-        "n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
-    return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt,
-                    max_steps=max_steps, max_laps=max_laps, **opponents)
-
+    race = {"n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
+    return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
+                    max_laps=max_laps, **(race if mode == "compete" else {}))
 
 def episode_seed(seed, episode):
-    """Each episode's reset seed: fixed by the run's seed, so a resumed run repeats exactly."""
-    return (seed * 1_000_003 + episode) % (2**31)
+    """An episode's reset seed, fixed by the run's seed so that a resumed run repeats exactly."""
+    return (seed * 1_000_003 + episode) % 2**31
 
-
-# ---------------------------------------------------------------------------
-# One training episode (§4.2), and one greedy drive (evaluation)
-# ---------------------------------------------------------------------------
-
-def train_episode(env, agent, cfg, seed, step_budget):
-    """Drive one exploring episode, updating the agent after every step; returns its CSV row."""
-    # A random start shows the agent every corner, at every speed, from its first episodes,
-    # not only the hairpin 190 m after the line, where nearly every early episode ends.
-    start = {}
-    if cfg.random_start:
-        u = np.random.default_rng(seed).uniform(size=2)
-        start = {"start_s": float(u[0] * env.track.length),
-                 "start_speed_kmh": float(u[1] * cfg.random_start_kmh)}
-    obs, info = env.reset(seed=seed, options=start)
-    total_reward, speeds, offsets, losses = 0.0, [], [], []
-    steps, end_reason = 0, "step_budget"
-    half_width = env.track.width / 2
-    while steps < step_budget:
-        action = agent.act(obs, explore=True)
+# -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
+def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=None):
+    """One episode; with updates_per_step > 0 §4.2's training, exploring (the behaviour policy
+    beta) and updating after every step, else the greedy mu(s). Its metrics and recording."""
+    obs, info = env.reset(seed=seed, options=options)
+    rec = {k: [] for k in ("action", "pose", "speedX", "trackPos", "distFromStart", "lap",
+                           "racePos", "opponent_poses", "race_distances")}   # the last 2: races
+    ret, losses = 0.0, []
+    while len(rec["action"]) != max_steps:
+        action = agent.act(obs, explore=updates_per_step > 0)
         next_obs, r, terminated, truncated, info = env.step(action)
-        # Store terminated, not truncated: a time or lap limit is no terminal state, so the TD
-        # target must still bootstrap from next_obs there (eq. 5).
-        agent.buffer.add(obs, action, r, next_obs, terminated)
-        if len(agent.buffer) >= agent.config.batch_size:
-            for _ in range(cfg.updates_per_step):
-                losses.append(agent.update(agent.buffer.sample(agent.config.batch_size)))
-        obs = next_obs
-        steps += 1
-        total_reward += r
-        speeds.append(info["speedX"])
-        offsets.append(info["trackPos"] * half_width)
+        if updates_per_step:
+            # PITFALL: store `terminated`, never `terminated or truncated`. A step or lap limit
+            # is no terminal state: the TD target must still bootstrap from next_obs there.
+            agent.buffer.add(obs, action, r, next_obs, terminated)
+            if len(agent.buffer) >= agent.config.batch_size:
+                losses += [agent.update(agent.buffer.sample(agent.config.batch_size))
+                           for _ in range(updates_per_step)]
+        obs, ret = next_obs, ret + r
+        info["action"] = action
+        for k in rec.keys() & info.keys():
+            rec[k].append(info[k])
         if terminated or truncated:
-            end_reason = info["end_reason"]
             break
-    mean_loss = {k: float(np.mean([m[k] for m in losses])) if losses else float("nan")
-                 for k in ("critic_loss", "actor_loss", "q_mean")}
-    return {
-        "steps": steps,
-        "total_reward": total_reward,
-        "mean_step_reward": total_reward / steps,
-        "mean_speed_kmh": float(np.mean(speeds)),
-        "distance_m": info["distRaced"],
-        "var_dist_from_center_m2": float(np.var(offsets)),
-        "laps": info["lap"],
-        "best_lap_s": min(info["lap_times"]) if info["lap_times"] else "",
-        "end_reason": end_reason,
-        **mean_loss,
-    }
+    rec = {k: np.asarray(v) for k, v in rec.items() if v}
+    steps = len(rec["action"])
+    return {"steps": steps, "total_reward": ret, "mean_step_reward": ret / steps,
+            "mean_speed_kmh": rec["speedX"].mean(), "distance_m": info["distRaced"],
+            "var_dist_from_center_m2": np.var(rec["trackPos"] * env.track.width / 2),
+            "laps": info["lap"], "best_lap_s": min(info["lap_times"], default=None),
+            "lap_times_s": info["lap_times"], "end_reason": info.get("end_reason", "step_budget"),
+            "collisions": info.get("collisions", 0),
+            **{k: np.mean([m[k] for m in losses]) if losses else np.nan
+               for k in ("critic_loss", "actor_loss", "q_mean") if updates_per_step}}, rec
 
+# -------- Choosing the best actor, on drives of its own ------------------------------------------
+def select_best(agent, track, cfg, run_dir, state):
+    """A greedy lap from each of cfg.select_starts at rest, scored by laps, then (all lapped) less
+    time, else more distance; the best actor so far is actor_best.pt. Their evals.csv rows."""
+    env = make_env(cfg, track, "train", cfg.eval_max_steps, 1)
+    starts = [f * track.length for f in cfg.select_starts]
+    drives = [run_episode(env, agent, episode_seed(cfg.seed, -3), {"start_s": s})[0]
+              for s in starts]
+    laps = sum(d["laps"] for d in drives)
+    score = [laps, -cfg.control_dt * sum(d["steps"] for d in drives) if laps == len(drives)
+             else sum(d["distance_m"] for d in drives)]
+    best = state["best_score"] is None or score > state["best_score"]
+    if best:
+        state["best_score"] = score
+        agent.save_actor(run_dir / "actor_best.pt")
+    print(f"  selection drives: {laps}/{len(drives)} laps, m: "
+          f"{[round(d['distance_m']) for d in drives]}" + "  (new best)" * best)
+    return [{**d, "episode": state["episode"], "env_steps": state["env_steps"], "start_m": s,
+             "time_s": d["steps"] * cfg.control_dt, "new_best": int(best)}
+            for s, d in zip(starts, drives)]
 
-def drive_greedy(env, policy, seed):
-    """One greedy drive of ``policy`` (obs -> action); returns metrics and the recorded path."""
-    obs, info = env.reset(seed=seed)
-    rec = {k: [] for k in ("pose", "speed_kmh", "track_pos", "action", "s", "race_pos",
-                           "lap", "opponent_poses", "race_dist")}
-    ret, done = 0.0, False
-    while not done:
-        action = policy(obs)
-        obs, r, terminated, truncated, info = env.step(action)
-        ret += r
-        done = terminated or truncated
-        rec["pose"].append(info["pose"])
-        rec["speed_kmh"].append(info["speedX"])
-        rec["track_pos"].append(info["trackPos"])
-        rec["action"].append(action)
-        rec["s"].append(info["distFromStart"])
-        rec["race_pos"].append(info["racePos"])
-        rec["lap"].append(info["lap"])
-        if "opponent_poses" in info:
-            rec["opponent_poses"].append(info["opponent_poses"])
-            rec["race_dist"].append(info["race_distances"])
-    offsets = np.asarray(rec["track_pos"]) * env.track.width / 2
-    metrics = {
-        "steps": len(rec["pose"]),
-        "return": ret,
-        "laps": info["lap"],
-        "lap_times_s": list(info["lap_times"]),
-        "best_lap_s": min(info["lap_times"]) if info["lap_times"] else None,
-        "distance_m": info["distRaced"],
-        "mean_speed_kmh": float(np.mean(rec["speed_kmh"])),
-        "var_dist_from_center_m2": float(np.var(offsets)),
-        "end_reason": info["end_reason"],
-        "collisions": info.get("collisions", 0),
-        "damage": info["damage"],
-    }
-    arrays = {k: np.asarray(v) for k, v in rec.items() if len(v)}
-    return metrics, arrays
+# -------- §4.2 The evaluation: alone, then the race from 5th -------------------------------------
+def held_passes(ahead, hold_steps):
+    """(step, car) where ahead[:, car] turns True and stays so for hold_steps more steps (or to
+    the end): a swap back and forth is no overtake."""
+    turns = np.argwhere(~ahead[:-1] & ahead[1:]) + [1, 0]
+    return [(int(t), int(j)) for t, j in turns if ahead[t:t + hold_steps + 1, j].all()]
 
+def race_report(m, rec, cfg, skills):
+    """Adds to a race's metrics m: positions, the overtakes that held, places gained (and the
+    overtakes' (step, opponent) to its recording)."""
+    d, pos, lap = rec["race_distances"], rec["racePos"], rec["lap"]   # d: ours first
+    passes = held_passes(d[:, :1] > d[:, 1:], round(cfg.overtake_hold_s / cfg.control_dt))
+    rec["overtakes"] = np.array(passes, int).reshape(-1, 2)           # (step, opponent)
+    rec["opponent_skills"] = np.array(skills)                          # in that order
+    m.update(start_position=int(pos[0]), final_position=int(pos[-1]),
+             position_after_lap=[int(pos[np.argmax(lap >= k)]) for k in range(1, lap.max() + 1)],
+             overtakes=len(passes), overtake_steps=passes, places_gained=int(pos[0] - pos[-1]),
+             ahead_at_start=[k for k, dk in zip(skills, d[0, 1:]) if dk > d[0, 0]])
 
-def drive_score(m):
-    """Orders greedy drives: more laps first, then the faster lap or the longer distance."""
-    return (m["laps"], -m["best_lap_s"] if m["best_lap_s"] else m["distance_m"])
-
-
-# ---------------------------------------------------------------------------
-# The race (§4.2 compete mode): positions per lap, overtakes
-# ---------------------------------------------------------------------------
-
-def race_report(metrics, arrays):
-    """Adds to a compete-mode drive's metrics: position after each lap, final, overtakes."""
-    pos, lap = arrays["race_pos"], arrays["lap"]
-    after_lap = [int(pos[np.argmax(lap >= k)]) for k in range(1, int(lap.max()) + 1)]
-    d = arrays["race_dist"]                      # (steps, 10): ours first
-    ahead = d[:, :1] > d[:, 1:]                  # ours ahead of each opponent
-    overtakes = np.argwhere(~ahead[:-1] & ahead[1:])   # (step, opponent) where ours got past
-    metrics.update(start_position=int(pos[0]), position_after_lap=after_lap,
-                   final_position=int(pos[-1]), overtakes=len(overtakes),
-                   times_overtaken=int((ahead[:-1] & ~ahead[1:]).sum()))
-    return overtakes
-
-
-def evaluate_final(cfg, track, policy, run_dir, label="best actor", race=True):
-    """The end of §4.2: the policy alone for eval_laps, then a race from 5th; writes summary."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    summary = {"policy": label, "track": track.name}
+def evaluate(cfg, track, agent, run_dir, label, race=True):
+    """Greedy from the line at rest: alone for eval_laps, then the race from 5th. Writes
+    summary.json, summary.txt and the recorded drives, eval_alone.npz and eval_race.npz."""
     env = make_env(cfg, track, "train", cfg.eval_max_steps, cfg.eval_laps)
-    alone, arrays = drive_greedy(env, policy, episode_seed(cfg.seed, -1))
-    write_npz(run_dir / "eval_alone.npz", **arrays)
-    summary["alone"] = alone
+    summary, rec = {"policy": label, "track": track.name}, {}
+    summary["alone"], rec["alone"] = run_episode(env, agent, episode_seed(cfg.seed, -1))
     if race:
-        race_env = make_env(cfg, track, "compete", cfg.race_laps * cfg.eval_max_steps,
-                            cfg.race_laps)
-        race, arrays = drive_greedy(race_env, policy, episode_seed(cfg.seed, -2))
-        overtakes = race_report(race, arrays)
-        start = arrays["race_dist"][0]
-        race["ahead_at_start"] = [skill for skill, d in zip(race_env.opponent_skills, start[1:])
-                                  if d > start[0]]
-        write_npz(run_dir / "eval_race.npz", overtakes=overtakes, **arrays)
-        summary["race"] = race
-    write_json(run_dir / "summary.json", summary)
-    text = format_summary(summary)
-    write_atomic(run_dir / "summary.txt", text)
-    print(text)
+        env = make_env(cfg, track, "compete", cfg.race_laps * cfg.eval_max_steps, cfg.race_laps)
+        summary["race"], rec["race"] = run_episode(env, agent, episode_seed(cfg.seed, -2))
+        race_report(summary["race"], rec["race"], cfg, env.opponent_skills)
+    text = f"Evaluation of the {label} on {track.name}\n"
+    for k, drive in rec.items():
+        save(run_dir / f"eval_{k}.npz", drive)
+        m = summary[k]
+        text += (f"  {k}: {m['laps']} laps {[round(t, 1) for t in m['lap_times_s']]} s, "
+                 f"{m['distance_m']:.0f} m, {m['mean_speed_kmh']:.1f} km/h, var dist from "
+                 f"centre {m['var_dist_from_center_m2']:.2f} m^2, ended {m['end_reason']}\n")
+    if race:
+        r = summary["race"]
+        text += (f"  race from P{r['start_position']} (behind {', '.join(r['ahead_at_start'])}): "
+                 f"positions {r['position_after_lap']} after each lap, final P"
+                 f"{r['final_position']} ({r['places_gained']:+d}), {r['overtakes']} overtakes "
+                 f"held {cfg.overtake_hold_s:g} s, {r['collisions']} collisions\n")
+    save(run_dir / "summary.json", summary)
+    save(run_dir / "summary.txt", text)
+    print(text, end="")
     return summary
 
+# -------- §4.2 The training loop: progress, Ctrl-C, resume ---------------------------------------
+def run_done(cfg, episode, env_steps):
+    return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
 
-def format_summary(s):
-    a = s["alone"]
-    laps = ", ".join(f"{t:.1f}" for t in a["lap_times_s"]) or "none"
-    lines = [f"Evaluation of the {s['policy']} on {s['track']}",
-             f"  alone: {a['laps']} laps (lap times s: {laps}), {a['distance_m']:.0f} m, "
-             f"mean speed {a['mean_speed_kmh']:.1f} km/h, var dist from centre "
-             f"{a['var_dist_from_center_m2']:.2f} m^2, ended: {a['end_reason']}"]
-    if "race" in s:
-        r = s["race"]
-        lines.append(f"  race from P{r['start_position']}: position after each lap "
-                     f"{r['position_after_lap']}, final P{r['final_position']}, "
-                     f"{r['overtakes']} overtakes, overtaken {r['times_overtaken']} times, "
-                     f"{r['collisions']} collisions, ended: {r['end_reason']}; started behind "
-                     f"{', '.join(r['ahead_at_start'])}")
-    return "\n".join(lines) + "\n"
+def eta(cfg, rows, recent=10):
+    """(s left, steps/s): the episodes left at the recent ones' mean length, at least what the
+    step floor needs, at most the budget left, at the recent steps/s. (Scaling the time so far
+    by the episodes left fails once episodes last a lap: 10-50 times the early ones.)"""
+    first = rows[-recent - 1] if len(rows) > recent else {"episode": 0, "env_steps": 0, "wall_s": 0}
+    (e0, s0, w0), (e1, s1, w1) = [[float(r[k]) for k in ("episode", "env_steps", "wall_s")]
+                                  for r in (first, rows[-1])]
+    left = max((cfg.episodes - e1) * (s1 - s0) / (e1 - e0), cfg.min_steps - s1, 0)
+    sps = (s1 - s0) / max(w1 - w0, 1e-9)
+    return min(left, cfg.total_steps - s1) / sps, sps
 
+def progress_line(cfg, rows):
+    r, (left, sps) = rows[-1], eta(cfg, rows)
+    hms = [time.strftime("%H:%M:%S", time.gmtime(t)) for t in (r["wall_s"], left)]
+    return (f"ep {r['episode']:4d}/{cfg.episodes}{'+' if r['episode'] > cfg.episodes else ' '}| "
+            f"steps {r['steps']:4d} ({r['env_steps']} in all) | return {r['total_reward']:6.0f} | "
+            f"{r['distance_m']:5.0f} m | {r['mean_speed_kmh']:5.1f} km/h | laps {r['laps']} | "
+            f"eps {r['epsilon']:.2f} | {r['end_reason']:<11} | {sps:4.0f} steps/s | "
+            f"{hms[0]} elapsed, ~{hms[1]} left")
 
-# ---------------------------------------------------------------------------
-# The training loop, with checkpoints, Ctrl-C and resume
-# ---------------------------------------------------------------------------
-
-def run_done(cfg, episodes, env_steps):
-    """Whether a run has had its episodes (and at least min_steps), or its total_steps."""
-    return ((episodes >= cfg.episodes and env_steps >= cfg.min_steps)
-            or env_steps >= cfg.total_steps)
-
-
-def progress_line(cfg, row, elapsed, sps):
-    ep, steps = row["episode"], row["env_steps"]
-    done = max(min(ep / cfg.episodes, steps / cfg.min_steps if cfg.min_steps else 1.0),
-               steps / cfg.total_steps)
-    left = elapsed * (1 - done) / done if done > 0 else float("nan")
-    past = "+" if ep > cfg.episodes else " "         # past `episodes`, held by min_steps
-    return (f"ep {ep:4d}/{cfg.episodes}{past}| steps {row['steps']:5d} | "
-            f"return {row['total_reward']:9.1f} | dist {row['distance_m']:7.0f} m | "
-            f"speed {row['mean_speed_kmh']:5.1f} km/h | laps {row['laps']} | "
-            f"{row['end_reason']:<11} | {sps:5.0f} steps/s | "
-            f"{hms(elapsed)} elapsed, ~{hms(left)} left")
-
-
-def hms(sec):
-    if not math.isfinite(sec):
-        return "--:--:--"
-    sec = int(sec)
-    return f"{sec // 3600:02d}:{sec % 3600 // 60:02d}:{sec % 60:02d}"
-
-
-def save_checkpoint(run_dir, agent, state):
-    agent.save(run_dir / "checkpoint.pt")
-    write_json(run_dir / "trainer_state.json", state)
-
-
-def train(cfg, run_dir, resume=False):
-    track = load_track(cfg.track)
+def train(cfg, run_dir, track, resume=False):
     env = make_env(cfg, track, cfg.mode, cfg.max_episode_steps, cfg.max_episode_laps)
-    eval_env = make_env(cfg, track, "train", cfg.eval_max_steps, cfg.eval_laps)
     if resume:
-        agent = DDPG.load(run_dir / "checkpoint.pt")
+        agent = checked(DDPG.load, run_dir / "checkpoint.pt", "--resume")
         state = json.loads((run_dir / "trainer_state.json").read_text())
-        rows = read_csv(run_dir / "episodes.csv")[: state["episode"]]
-        evals = read_csv(run_dir / "evals.csv")[: state["n_evals"]]
-        print(f"resuming {run_dir} at episode {state['episode']}, {state['env_steps']} steps")
+        # Rows written after the last checkpoint go: those episodes are driven again, exactly.
+        rows, evals = [list(csv.DictReader((run_dir / f).read_text().splitlines()))[:state[n]]
+                       for f, n in (("episodes.csv", "episode"), ("evals.csv", "eval_rows"))]
     else:
-        agent = DDPG(env.observation_space.shape[0], env.action_space,
-                     seed=cfg.seed, device=cfg.device, **cfg.ddpg)
-        state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "n_evals": 0}
+        agent = DDPG(env.observation_space.shape[0], env.action_space, seed=cfg.seed,
+                     device=cfg.device, **cfg.ddpg)
+        state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "eval_rows": 0}
         rows, evals = [], []
-        write_csv(run_dir / "episodes.csv", CSV_COLUMNS, rows)
-        write_csv(run_dir / "evals.csv", EVAL_COLUMNS, evals)
-    print(f"run folder: {run_dir}")
+    print(f"run folder: {run_dir}" + f", resuming after episode {state['episode']}" * resume)
+    stop, t0 = [], time.perf_counter() - state["wall_s"]
 
-    interrupted = False
-
-    def on_sigint(signum, frame):
-        nonlocal interrupted
-        if interrupted:                       # a second Ctrl-C stops at once
-            raise KeyboardInterrupt
-        interrupted = True
-        print("\nCtrl-C: finishing this episode, then saving a checkpoint "
-              "(press again to stop at once)", flush=True)
-
-    old_handler = signal.signal(signal.SIGINT, on_sigint)
-    t0 = time.perf_counter() - state["wall_s"]
+    def on_ctrl_c(signum, frame):                 # the next Ctrl-C is Python's: it stops at once
+        stop.append(signal.signal(signal.SIGINT, signal.default_int_handler))
+        print("\nCtrl-C: finishing the episode, then a checkpoint (again: stop now)", flush=True)
+    old_handler = signal.signal(signal.SIGINT, on_ctrl_c)
     try:
-        while not run_done(cfg, state["episode"], state["env_steps"]) and not interrupted:
-            ep = state["episode"] + 1
-            t_ep = time.perf_counter()
-            budget = min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"])
-            row = train_episode(env, agent, cfg, episode_seed(cfg.seed, ep), budget)
-            state["episode"] = ep
-            state["env_steps"] += row["steps"]
-            state["wall_s"] = time.perf_counter() - t0
-            row = {"episode": ep, **row, "env_steps": state["env_steps"],
-                   "wall_s": round(state["wall_s"], 2)}
-            rows.append(row)
-            write_csv(run_dir / "episodes.csv", CSV_COLUMNS, rows)
-            sps = row["steps"] / (time.perf_counter() - t_ep)
-            print(progress_line(cfg, row, state["wall_s"], sps), flush=True)
-
-            last = run_done(cfg, ep, state["env_steps"])
-            if ep % cfg.eval_every == 0 or last:
-                evals.append(evaluate_periodic(agent, eval_env, cfg, run_dir, state))
-                write_csv(run_dir / "evals.csv", EVAL_COLUMNS, evals)
-            if ep % cfg.checkpoint_every == 0 or last or interrupted:
+        while not run_done(cfg, state["episode"], state["env_steps"]) and not stop:
+            ep, seed = state["episode"] + 1, episode_seed(cfg.seed, state["episode"] + 1)
+            u = np.random.default_rng(seed).uniform(size=2)     # the random start (see config)
+            start = None if cfg.fixed_start or cfg.mode != "train" else {
+                "start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
+            row, _ = run_episode(env, agent, seed, start, cfg.updates_per_step,
+                                 min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"]))
+            state.update(episode=ep, env_steps=state["env_steps"] + row["steps"],
+                         wall_s=time.perf_counter() - t0)
+            rows.append({**row, "episode": ep, "env_steps": state["env_steps"],
+                         "wall_s": round(state["wall_s"], 2), "epsilon": agent.epsilon})
+            save(run_dir / "episodes.csv", rows, EPISODE_COLUMNS)
+            print(progress_line(cfg, rows), flush=True)
+            done = run_done(cfg, ep, state["env_steps"])
+            if ep % cfg.eval_every == 0 or done:
+                evals += select_best(agent, track, cfg, run_dir, state)
+                state["eval_rows"] = len(evals)
+                save(run_dir / "evals.csv", evals, EVAL_COLUMNS)
+            if ep % cfg.checkpoint_every == 0 or done or stop:
                 agent.save_actor(run_dir / "actor_last.pt")
-                save_checkpoint(run_dir, agent, state)
+                agent.save(run_dir / "checkpoint.pt")
+                save(run_dir / "trainer_state.json", state)
     except KeyboardInterrupt:
-        # Stopped mid-episode: the episode's row is not written, the last checkpoint stands.
-        print("stopped; resume from the last checkpoint with --resume", run_dir)
-        raise
+        raise SystemExit(f"stopped; continue from the last checkpoint (if any) with: python "
+                         f"train.py --resume {run_dir}")
     finally:
         signal.signal(signal.SIGINT, old_handler)
-    if interrupted:
-        print(f"checkpoint saved; continue with: python train.py --resume {run_dir}")
-        return None
-    best = run_dir / "actor_best.pt"
-    policy = actor_policy(DDPG.load_actor(best if best.exists() else run_dir / "actor_last.pt"))
-    return evaluate_final(cfg, track, policy, run_dir)
+    if not stop:
+        best = checked(DDPG.load_actor, run_dir / "actor_best.pt", "--resume")
+        return evaluate(cfg, track, best, run_dir, "best actor")
+    print(f"checkpoint saved after episode {state['episode']}; continue with: python train.py "
+          f"--resume {run_dir}")
 
-
-def evaluate_periodic(agent, env, cfg, run_dir, state):
-    """A greedy drive of the current actor; the best one so far is kept as actor_best.pt."""
-    m, _ = drive_greedy(env, actor_policy(agent), episode_seed(cfg.seed, -1))
-    score = drive_score(m)
-    best = state["best_score"] is None or list(score) > state["best_score"]
-    if best:
-        state["best_score"] = list(score)
-        agent.save_actor(run_dir / "actor_best.pt")
-    state["n_evals"] += 1
-    lap = f"{m['best_lap_s']:.2f}" if m["best_lap_s"] else "-"
-    print(f"  greedy eval: {m['laps']} laps, {m['distance_m']:.0f} m, best lap {lap} s, "
-          f"{m['mean_speed_kmh']:.1f} km/h, {m['end_reason']}{'  (new best)' if best else ''}",
-          flush=True)
-    return {"episode": state["episode"], "env_steps": state["env_steps"], "laps": m["laps"],
-            "distance_m": round(m["distance_m"], 1), "best_lap_s": m["best_lap_s"] or "",
-            "mean_speed_kmh": round(m["mean_speed_kmh"], 2), "end_reason": m["end_reason"],
-            "best_so_far": int(best)}
-
-
-def actor_policy(actor):
-    """An agent's greedy actor, obs -> action, as a numpy policy."""
-    return lambda obs: actor.act(obs, explore=False)
-
-
-# ---------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------
-
+# -------- Command line ---------------------------------------------------------------------------
 def parse_args(argv):
+    """The flags given, as a dict: a flag not given is absent (--resume and --episodes tell)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    d = TrainConfig()
-    # Budgets default to None so that, with --resume, only the ones given override the run's.
-    p.add_argument("--episodes", type=int, help=f"training episodes (default {d.episodes})")
-    p.add_argument("--total-steps", type=int,
-                   help=f"environment steps over all episodes (default {d.total_steps})")
-    p.add_argument("--min-steps", type=int,
-                   help=f"go on past --episodes until this many steps (default {d.min_steps}; "
-                        f"0: stop at --episodes)")
-    p.add_argument("--max-episode-steps", type=int,
-                   help=f"bound on one episode (default {d.max_episode_steps})")
-    p.add_argument("--eval-max-steps", type=int,
-                   help=f"bound on one greedy drive (default {d.eval_max_steps})")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--run-dir", type=Path, help="run folder (default runs/<track>-<mode>-s<seed>-<time>)")
-    p.add_argument("--track", default=d.track, help="'aalborg' or a TORCS track XML file")
-    p.add_argument("--mode", choices=["train", "compete"], default=d.mode,
-                   help="train: alone (§4.2); compete: among 9 computer-driven cars")
-    p.add_argument("--eval", type=Path, metavar="CHECKPOINT",
-                   help="only evaluate this actor or checkpoint file (no training)")
-    p.add_argument("--eval-episodes", type=int, default=1, help="greedy drives per evaluation")
-    p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue an interrupted run")
-    p.add_argument("--device", default=d.device, help="torch device (default cpu)")
-    p.add_argument("--control-dt", type=float, default=d.control_dt,
-                   help="seconds per action (0.2 the reference's TORCS build, 0.02 standard TORCS)")
-    p.add_argument("--updates-per-step", type=int, default=d.updates_per_step,
-                   help="DDPG updates after each environment step (the reference did 1)")
-    p.add_argument("--fixed-start", action="store_true",
-                   help="start every training episode on the start line, as TORCS does")
-    p.add_argument("--start-kmh", type=float, default=d.random_start_kmh,
-                   help="random starts: highest starting speed (0: at rest)")
-    p.add_argument("--opponents", type=lambda s: tuple(s.split(",")), metavar="SKILL,...",
-                   default=d.opponents, help=f"compete mode's field, from 5th: 4 to 39 of {', '.join(SKILL_NAMES)} "
-                        f"(default: {','.join(d.opponents)})")
-    p.add_argument("--ddpg", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a ddpg.DDPGConfig field, e.g. --ddpg tau=0.005")
-    a = p.parse_args(argv)
-    for name in BUDGETS + ("eval_episodes", "updates_per_step"):
-        value, floor = getattr(a, name), 0 if name == "min_steps" else 1
-        if value is not None and value < floor:
-            p.error(f"--{name.replace('_', '-')} must be {'>= 0' if floor == 0 else 'positive'}"
-                    f", got {value}")
-    if not 0 <= a.start_kmh <= 300:
-        p.error(f"--start-kmh must be in [0, 300], got {a.start_kmh}")
-    if not a.control_dt > 0:
-        p.error(f"--control-dt must be positive, got {a.control_dt}")
-    if a.device != "cpu" and not a.device.startswith("cuda"):
-        p.error(f"--device must be 'cpu' or 'cuda[:N]', got {a.device!r}")
-    if a.device.startswith("cuda") and not torch.cuda.is_available():
-        p.error(f"--device {a.device}: this torch build has no CUDA device")
-    if not 4 <= len(a.opponents) <= 39 or not set(a.opponents) <= set(SKILL_NAMES):
-        p.error(f"--opponents: expected 4 to 39 comma-separated names from "
-                f"{', '.join(SKILL_NAMES)} (ours starts 5th), got {','.join(a.opponents)!r}")
-    a.ddpg = dict(parse_override(p, kv) for kv in a.ddpg)
+                                argument_default=argparse.SUPPRESS)
+    defaults = dataclasses.asdict(TrainConfig())
+    for f in dataclasses.fields(TrainConfig):
+        if "help" in f.metadata:
+            kind = {bool: {"action": "store_true"}, tuple: {"type": lambda s: tuple(s.split(","))}
+                    }.get(f.type, {"type": f.type})
+            p.add_argument("--" + f.name.replace("_", "-"), **kind,
+                           help=f.metadata["help"].format(**defaults))
+    p.add_argument("--ddpg", action="append", metavar="FIELD=VALUE", help="set a ddpg."
+                   f"DDPGConfig field, e.g. tau=0.005 (train.py's: {defaults['ddpg']})")
+    p.add_argument("--run-dir", type=Path, help="run folder (default runs/<track>-s<seed>-<time>)")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue this run exactly")
+    p.add_argument("--eval", type=Path, metavar="ACTOR.pt", help="only evaluate this actor")
+    p.add_argument("--eval-episodes", type=int, help="with --eval: race N grids, seeds K..K+N-1")
+    a = vars(p.parse_args(argv))
+    low = {f.name: f.metadata["low"] for f in dataclasses.fields(TrainConfig)
+           if f.metadata.get("low") is not None} | {"eval_episodes": 1}
+    skills = a.get("opponents", PAPER_FIELD)
+    for bad, message in [
+            *[(a.get(k, n) < n, f"--{k.replace('_', '-')} must be at least {n}, got {a.get(k)}")
+              for k, n in low.items()],
+            ("resume" in a and set(a) - set(BUDGETS) - {"resume", "threads"}, "--resume "
+             "continues a run as configured: only --threads and the budgets may change"),
+            ("eval_episodes" in a and "eval" not in a, "--eval-episodes needs --eval ACTOR.pt"),
+            (a.get("mode", "train") not in ("train", "compete"), "--mode: train or compete"),
+            (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
+             f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
+            (not 0 <= a.get("start_kmh", 0) <= 300 or not a.get("control_dt", 1) > 0,
+             "--start-kmh must be in [0, 300] and --control-dt positive")]:
+        if bad:
+            p.error(message)
+    if "episodes" in a:
+        a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes
+    if "ddpg" in a:
+        try:
+            pairs = dict(kv.split("=", 1) for kv in a["ddpg"])
+            # VALUE is JSON, except for the fields that hold words (noise=gaussian)
+            a["ddpg"] = {**defaults["ddpg"], **{k: v if isinstance(getattr(DDPGConfig(), k, 0), str)
+                                                else json.loads(v) for k, v in pairs.items()}}
+            if {"seed", "device"} & set(pairs):
+                raise ValueError("seed and device are train.py's own --seed and --device")
+            DDPGConfig(**a["ddpg"])
+        except (TypeError, ValueError) as e:
+            p.error(f"--ddpg: {e} (expected FIELD=VALUE, FIELD one of "
+                    f"{', '.join(f.name for f in dataclasses.fields(DDPGConfig))})")
     return a
-
-
-def parse_override(parser, kv):
-    name, sep, value = kv.partition("=")
-    fields = {f.name: f for f in dataclasses.fields(DDPGConfig)}
-    if not sep or name not in fields:
-        parser.error(f"--ddpg {kv!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}")
-    try:
-        return name, json.loads(value)
-    except json.JSONDecodeError:
-        return name, value
-
-
-BUDGETS = ("episodes", "total_steps", "min_steps", "max_episode_steps", "eval_max_steps")
-
-
-def budgets_given(a):
-    return {k: getattr(a, k) for k in BUDGETS if getattr(a, k) is not None}
-
 
 def main(argv=None):
     a = parse_args(sys.argv[1:] if argv is None else argv)
-    if a.resume:
-        run_dir = a.resume
-        for f in ("config.json", "checkpoint.pt", "trainer_state.json", "episodes.csv"):
-            if not (run_dir / f).is_file():
-                raise SystemExit(f"--resume {run_dir}: missing {f}; is this a run folder?")
-        cfg = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
-        cfg = dataclasses.replace(cfg, **budgets_given(a))
-        write_json(run_dir / "config.json", dataclasses.asdict(cfg))
-        return train(cfg, run_dir, resume=True)
-    cfg = TrainConfig(track=str(a.track), mode=a.mode, seed=a.seed, control_dt=a.control_dt,
-                      device=a.device, updates_per_step=a.updates_per_step,
-                      random_start=not a.fixed_start, random_start_kmh=a.start_kmh,
-                      opponents=a.opponents,
-                      ddpg={**TrainConfig().ddpg, **a.ddpg}, **budgets_given(a))
-    if a.eval:
-        return evaluate_only(cfg, a)
-    run_dir = a.run_dir or RUNS / f"{Path(cfg.track).stem}-{cfg.mode}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if (run_dir / "episodes.csv").exists():
-        raise SystemExit(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
-    write_json(run_dir / "config.json", dataclasses.asdict(cfg))
-    return train(cfg, run_dir)
-
-
-def evaluate_only(cfg, a):
-    if not a.eval.is_file():
-        raise SystemExit(f"--eval: no such file {a.eval}")
+    resume, run_dir = a.pop("resume", None), a.pop("run_dir", None)
+    actor, n_eval = a.pop("eval", None), a.pop("eval_episodes", 1)
+    needs = ("config.json", "trainer_state.json", "checkpoint.pt", "episodes.csv", "evals.csv")
+    if resume and (missing := [f for f in needs if not (resume / f).is_file()]):
+        raise SystemExit(f"--resume {resume}: no {', '.join(missing)}; not a run folder")
     try:
-        actor = DDPG.load_actor(a.eval)
-    except ValueError as e:
-        raise SystemExit(f"--eval: {e}")
-    run_dir = a.run_dir or RUNS / f"eval-{a.eval.stem}-{cfg.mode}-s{cfg.seed}"
+        run = json.loads((resume / "config.json").read_text()) if resume else {}
+        cfg = dataclasses.replace(TrainConfig(**run), **a)
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f"--resume {resume}: config.json is not a train.py config ({e})")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    track = load_track(cfg.track)               # a bad --track stops before any folder is made
+    if actor:
+        agent = checked(DDPG.load_actor, actor, "--eval")
+        run_dir = run_dir or RUNS / f"eval-{actor.stem}-{cfg.mode}-s{cfg.seed}"
+        for i in range(n_eval):         # grids K..K+n-1, each in a sub-folder if there are several
+            c = dataclasses.replace(cfg, seed=cfg.seed + i)
+            out = run_dir / f"eval{i}" if n_eval > 1 else run_dir
+            out.mkdir(parents=True, exist_ok=True)
+            save(out / "config.json", dataclasses.asdict(c))
+            evaluate(c, track, agent, out, str(actor), cfg.mode == "compete")
+        return None
+    if resume:
+        save(resume / "config.json", dataclasses.asdict(cfg))
+        return train(cfg, resume, track, resume=True)
+    run_dir = run_dir or RUNS / f"{Path(cfg.track).stem}-s{cfg.seed}-{time.strftime('%m%d-%H%M%S')}"
+    if (run_dir / "episodes.csv").exists():
+        raise SystemExit(f"--run-dir {run_dir} already holds a run: continue it with --resume "
+                         f"{run_dir}, or choose another folder")
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / "config.json", dataclasses.asdict(cfg))
-    track = load_track(cfg.track)
-    print(f"run folder: {run_dir}")
-    # Several evaluations differ only through the seed (the opponents' start); each gets its
-    # own sub-folder when there is more than one.
-    return [evaluate_final(dataclasses.replace(cfg, seed=cfg.seed + i), track,
-                           actor_policy(actor),
-                           run_dir / f"eval{i}" if a.eval_episodes > 1 else run_dir,
-                           label=str(a.eval), race=cfg.mode == "compete")
-            for i in range(a.eval_episodes)]
-
+    save(run_dir / "config.json", dataclasses.asdict(cfg))
+    return train(cfg, run_dir, track)
 
 if __name__ == "__main__":
     main()

@@ -98,6 +98,8 @@ def compare(threads, steps, rounds, with_sb3):
 CATEGORIES = [
     ("matrix products (mm, addmm)", ("aten::mm", "aten::addmm")),
     ("Adam (fused kernel)", ("aten::_fused_adam_",)),
+    ("Adam's Python (step, zero_grad)", ("Optimizer.step#Adam.step",
+                                         "Optimizer.zero_grad#Adam.zero_grad")),
     ("soft target updates (lerp_)", ("aten::lerp_",)),
     ("zeroing / accumulating grads", ("aten::fill_", "aten::zero_", "aten::add_")),
 ]

@@ -1,9 +1,11 @@
 """Compete mode's scripted opponents (paper §4.2; issue 2 §5): each skill level's lap time.
 
-Each skill level drives alone on the track (one opponent, from pole; our car waits on the grid
-with the brake on, out of its way in the other column) for 3 laps; the second lap is the
-flying lap reported. It also reports how far the car strayed from the axis (|trackPos| > 1 is
-off the tarmac) and its largest tyre use, to show the driver stays on the track.
+Each skill level drives alone on the track (one opponent, from pole) for 3 laps; the second
+lap is the flying lap reported. Our car, in the other column behind it, pulls off to the left
+and waits 1.5 m beyond the edge, out of every driver's lane (a car stopped on the tarmac is in
+some lane's band, and drivers lift for it); its episode ends there, the simulation goes on. It
+also reports how far the opponent strayed from the axis (|trackPos| > 1 is off the tarmac),
+to show the driver stays on the track, and any contact with ours.
 
     python benchmarks/opponents.py [--laps 3] [--track aalborg|PATH]
 """
@@ -11,24 +13,24 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torcs_env as E  # noqa: E402
 
 
 def drive_alone(skill, laps, track):
+    """(lap times, largest |trackPos|, contacts with ours) of one opponent of this skill."""
     env = E.TorcsEnv(track=track, mode="compete", n_opponents=1, start_position=2,
                      opponent_skills=[skill], grid_jitter_m=0.0, no_progress_kmh=0.0,
                      max_steps=100000)
-    env.reset(seed=0)
-    f = env._field
+    _, info = env.reset(seed=0)
     worst_pos, steps = 0.0, 0
     while len(env.opponent_lap_times[0]) < laps and steps < 100000:
-        env.step([0.0, 0.0, 1.0])
+        park = info["trackPos"] < 1.3 and steps < 50           # off to the left, then wait
+        _, _, _, _, info = env.step([0.5, 0.3, 0.0] if park else [0.0, 0.0, 1.0])
         steps += 1
-        worst_pos = max(worst_pos, abs(f["offset"][1]) / (0.5 * env.track.width))
-    return env.opponent_lap_times[0], worst_pos, f["damage"][1]
+        x, y, _ = info["opponent_poses"][0]
+        worst_pos = max(worst_pos, abs(env.track.project(x, y)[1]) / (0.5 * env.track.width))
+    return env.opponent_lap_times[0], worst_pos, info["collisions"]
 
 
 def main(argv=None):
@@ -42,12 +44,12 @@ def main(argv=None):
     print(f"{'skill':<10} {'grip':>5} {'brake':>5} {'react s':>7}    top  lane  flying lap s  "
           f"all laps s                max |trackPos|")
     for skill in E.SKILLS:
-        times, worst, damage = drive_alone(skill.name, args.laps, track)
+        times, worst, contacts = drive_alone(skill.name, args.laps, track)
         lane = f"{skill.lane:>4}"
         flying = f"{times[1]:12.1f}" if len(times) > 1 else f"{'-':>12}"
         print(f"{skill.name:<10} {skill.grip:5.2f} {skill.brake:5.2f} {skill.reaction_s:7.2f}  {skill.top_kmh:5.0f}  "
               f"{lane}  {flying}  {', '.join(f'{t:.1f}' for t in times):<24}  {worst:.2f}"
-              + (f"  damage {damage:.0f}" if damage else ""))
+              + (f"  contacts {contacts}" if contacts else ""))
 
 
 if __name__ == "__main__":

@@ -1,138 +1,189 @@
-"""The README's results table (§4.2): the default `python train.py` over several seeds.
+"""The README's results (§4.2): the default `python train.py` over several seeds, tabulated.
 
-    python benchmarks/train_seeds.py --seeds 0 1 2            # runs, then tabulates
-    python benchmarks/train_seeds.py --seeds 0 1 2 --report   # only tabulates existing runs
-    python benchmarks/train_seeds.py --report --races 10 --gtrack   # and more evaluations
+    python benchmarks/train_seeds.py --seeds 0 1 2          # trains what is missing, tabulates
+    python benchmarks/train_seeds.py --report --races 10    # tabulates only, and 10 races a seed
+    python benchmarks/train_seeds.py --report --tracks      # the shipped actor on unseen tracks
 
-Each seed runs the committed train.py with no other flag into runs/seed<k>/; then the table
-gives, per seed: the first training episode that completed a lap and the wall-clock minute it
-ended, the best greedy lap time, the greedy mean speed, the race result from 5th and the
-collisions, plus the run's total minutes. With --races N each seed's best actor also races N
-times from 5th (the grid shuffled by N different seeds); with --gtrack it also drives G-Track 1
-(../shared/torcs-tracks/g-track-1.xml), a track it never saw. --opponents races another field
-(train.py's flag; its default is train.PAPER_FIELD), for example TorcsEnv's own field, which
-holds the two fastest levels too:
+Each seed's run is the default `python train.py --seed K` in RUNS/seed<K>/ (log: seed<K>.log).
+A seed whose folder holds summary.json has finished and is skipped; one with a checkpoint is
+resumed; so an interrupted benchmark continues where it stopped. --report never trains.
 
-    python benchmarks/train_seeds.py --report --races 10 \
-        --opponents pro,pro,semi-pro,semi-pro,amateur,amateur,rookie,rookie,novice
+Per seed: the first training episode that completed a lap and the wall-clock minute it ended,
+the run's minutes (its training loop), the best greedy lap and mean speed of the final
+evaluation, and its race from 5th: position after each lap, final position, overtakes (held
+3 s), places gained, collisions. --races N races each seed's best actor from 5th on N more
+grids (train.py --eval seeds 1000.., whose race seeds no training run uses); --tracks drives
+the shipped actor greedily on every road track in ../shared/torcs-tracks but Aalborg. The
+long tables, with the paper's claims measured per seed (plot.claims), go to results/seeds.md;
+the short one is printed.
 """
 import argparse
+import contextlib
 import csv
+import io
 import json
-import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from torcs_env import SKILL_NAMES  # noqa: E402
-from train import PAPER_FIELD  # noqa: E402
+import plot  # noqa: E402
+import train  # noqa: E402
 
-GTRACK = ROOT.parent / "shared" / "torcs-tracks" / "g-track-1.xml"
-RUNS = ROOT / "runs"
+TRACKS = ROOT.parent / "shared" / "torcs-tracks"
+RACE_SEEDS = 1000     # --races' grids: train.py --eval --seed 1000, 1001, ...
 
 
-def run_seed(seed):
-    run_dir = RUNS / f"seed{seed}"
+def start_training(seed, run_dir, threads):
+    """Popen of the seed's train.py (new or resumed); None when it has finished."""
     if (run_dir / "summary.json").is_file():
         return None
-    cmd = [sys.executable, "train.py", "--seed", str(seed), "--run-dir", str(run_dir)]
     if (run_dir / "checkpoint.pt").is_file():
-        cmd = [sys.executable, "train.py", "--resume", str(run_dir)]
-    log = open(RUNS / f"seed{seed}.log", "a")
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        args = ["--resume", str(run_dir)]
+    elif (run_dir / "episodes.csv").is_file():
+        raise SystemExit(f"{run_dir}: a run that saved no checkpoint yet; delete it to restart")
+    else:
+        args = ["--seed", str(seed), "--run-dir", str(run_dir)]
+    args += ["--threads", str(threads)] if threads else []
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    log = open(run_dir.parent / f"{run_dir.name}.log", "a")
+    return subprocess.Popen([sys.executable, "train.py", *args], cwd=ROOT, stdout=log,
+                            stderr=subprocess.STDOUT)
 
 
-def evaluate(seed, name, *flags):
-    """train.py --eval of a seed's best actor; the summaries it writes."""
-    out = RUNS / f"{name}-seed{seed}"
-    shutil.rmtree(out, ignore_errors=True)      # no summaries left from an earlier evaluation
-    subprocess.run([sys.executable, "train.py", "--eval", str(RUNS / f"seed{seed}" / "actor_best.pt"),
-                    "--run-dir", str(out), *flags], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    return [json.loads(p.read_text()) for p in sorted(out.glob("**/summary.json"))]
-
-
-def races(seed, n, opponents=None):
-    field = ["--opponents", opponents] if opponents else []
-    results = [s["race"] for s in evaluate(seed, "races" if not opponents else "races-field",
-                                            "--mode", "compete", "--eval-episodes", str(n), *field)]
-    finals = [r["final_position"] for r in results]
-    led = [1 in r["position_after_lap"][:2] for r in results]
-    # Leading is passing the fastest of the 4 cars that start ahead, so the count goes by it.
-    fastest = [min(r["ahead_at_start"], key=SKILL_NAMES.index) for r in results]
-    by_fastest = ", ".join(f"{k} {sum(l for l, f in zip(led, fastest) if f == k)}/{fastest.count(k)}"
-                           for k in SKILL_NAMES if k in fastest)
-    return (f"  seed {seed}: final positions {finals} (median P{sorted(finals)[n // 2]}); "
-            f"raced all laps in {sum(r['end_reason'] == 'max_laps' for r in results)}/{n}; "
-            f"led after lap 1 or 2 in {sum(led)}/{n} (by the fastest car starting ahead: "
-            f"{by_fastest}); collisions {[r['collisions'] for r in results]}")
-
-
-def seed_row(seed):
-    run_dir = RUNS / f"seed{seed}"
-    with open(run_dir / "episodes.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    s = json.loads((run_dir / "summary.json").read_text())
-    first = next((r for r in rows if int(r["laps"]) >= 1), None)
-    alone, race = s["alone"], s.get("race", {})
-    return {
-        "seed": seed,
-        "episodes": len(rows),
-        "first lap ep": first["episode"] if first else "never",
-        "first lap min": f"{float(first['wall_s']) / 60:.1f}" if first else "-",
-        "greedy laps": alone["laps"],
-        "best lap s": f"{alone['best_lap_s']:.1f}" if alone["best_lap_s"] else "-",
-        "mean km/h": f"{alone['mean_speed_kmh']:.1f}",
-        "race P after laps": race.get("position_after_lap", "-"),
-        "race final": race.get("final_position", "-"),
-        "overtakes": race.get("overtakes", "-"),
-        "collisions": race.get("collisions", "-"),
-        "total min": f"{float(rows[-1]['wall_s']) / 60:.1f}",
-    }
+def quietly(argv):
+    """train.main in this process (torch loads once), its printing kept out of the tables."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        train.main(argv)
 
 
 def markdown(rows):
     cols = list(rows[0])
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
-    return "\n".join(lines)
+    return "\n".join(["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+                     + ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]) + "\n"
 
 
-def main():
-    p = argparse.ArgumentParser()
+def seconds(x):
+    return f"{x:.1f}" if x else "-"
+
+
+def seed_row(seed, run_dir):
+    with open(run_dir / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    first = next((r for r in rows if int(r["laps"]) >= 1), None)
+    alone, race = summary["alone"], summary["race"]
+    return {"seed": seed, "episodes": len(rows), "steps": rows[-1]["env_steps"],
+            "first lap ep": first["episode"] if first else "never",
+            "first lap min": f"{float(first['wall_s']) / 60:.1f}" if first else "-",
+            "total min": f"{float(rows[-1]['wall_s']) / 60:.1f}",
+            "greedy laps": alone["laps"], "best lap s": seconds(alone["best_lap_s"]),
+            "mean km/h": f"{alone['mean_speed_kmh']:.1f}",
+            "P after each lap": race["position_after_lap"], "final P": race["final_position"],
+            "overtakes": race["overtakes"], "places gained": race["places_gained"],
+            "collisions": race["collisions"]}
+
+
+def claims_row(seed, run_dir):
+    """plot.claims on the seed's final evaluation: lift-off, braking, where it overtakes."""
+    run = plot.read_run(run_dir)
+    c = plot.claims(train.load_track(run["cfg"].track), run["alone"], run["race"])
+    return {"seed": seed, "throttle before corners": f"{c['throttle_before_corners']:.2f}",
+            "throttle on straights": f"{c['throttle_on_straights']:.2f}",
+            "brake before corners": f"{c['brake_before_corners']:.2f}",
+            "brake on straights": f"{c['brake_on_straights']:.2f}",
+            "braking steps with throttle > 0.1": f"{c['braking_with_throttle']:.0%}",
+            "overtakes in / after a corner / elsewhere": f"{c['overtakes_in_corner']} / "
+            f"{c['overtakes_after_corner']} / {c['overtakes_elsewhere']}"}
+
+
+def races_row(seed, run_dir, n):
+    """n races of the seed's best actor from 5th, on grids seeded RACE_SEEDS.. (never trained)."""
+    out = run_dir.parent / f"races-seed{seed}"
+    quietly(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete", "--seed",
+             str(RACE_SEEDS), "--eval-episodes", str(n), "--run-dir", str(out)])
+    folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
+    r = [json.loads((d / "summary.json").read_text())["race"] for d in folders]
+    finals = [x["final_position"] for x in r]
+    return {"seed": seed, "final P": finals, "median": statistics.median(finals),
+            "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{n}",
+            "raced every lap": f"{sum(x['end_reason'] == 'max_laps' for x in r)}/{n}",
+            "overtakes": [x["overtakes"] for x in r],
+            "places gained": [x["places_gained"] for x in r],
+            "collisions": [x["collisions"] for x in r]}
+
+
+def track_rows(actor, runs_dir):
+    """The actor, greedy and alone, on every road track here but Aalborg: 2 laps at most."""
+    rows = []
+    for xml in sorted(p for p in TRACKS.glob("*.xml") if p.stem != "aalborg" and
+                      not p.stem.startswith("car")):
+        out = runs_dir / f"track-{xml.stem}"
+        try:
+            length = train.load_track(str(xml)).length
+            quietly(["--eval", str(actor), "--track", str(xml), "--eval-max-steps", "5000",
+                     "--run-dir", str(out)])
+        except SystemExit as e:            # a track this simulator cannot read, or the actor
+            rows.append({"track": xml.stem, "length m": "-", "laps": "-", "distance m": "-",
+                         "best lap s": "-", "ended": f"not driven: {e}"})
+            continue
+        a = json.loads((out / "summary.json").read_text())["alone"]
+        rows.append({"track": xml.stem, "length m": f"{length:.0f}", "laps": a["laps"],
+                     "distance m": f"{a['distance_m']:.0f}", "best lap s": seconds(a["best_lap_s"]),
+                     "ended": a["end_reason"]})
+    return rows
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--parallel", type=int, default=1, help="runs at once (1 = honest timings)")
-    p.add_argument("--report", action="store_true", help="only tabulate existing runs")
-    p.add_argument("--gtrack", action="store_true", help="also evaluate on G-Track 1")
-    p.add_argument("--races", type=int, default=0, help="races per seed's best actor")
-    p.add_argument("--runs-dir", type=Path, help="where the seed<k> runs live (default runs/)")
-    p.add_argument("--opponents", help="the races' field, as train.py --opponents")
-    a = p.parse_args()
-    global RUNS
-    RUNS = (a.runs_dir or ROOT / "runs").resolve()
-    RUNS.mkdir(exist_ok=True)
-    if not a.report:
-        pending = list(a.seeds)
-        while pending:
-            batch, pending = pending[: a.parallel], pending[a.parallel:]
-            for proc in [run_seed(s) for s in batch]:
-                if proc is not None and proc.wait() != 0:
-                    raise SystemExit("a training run failed; see runs/seed*.log")
-    rows = [seed_row(s) for s in a.seeds]
-    print(markdown(rows))
+    p.add_argument("--runs-dir", type=Path, default=ROOT / "runs",
+                   help="holds seed<K>/ (default runs/)")
+    p.add_argument("--report", action="store_true", help="only tabulate finished runs; never train")
+    p.add_argument("--parallel", type=int, default=1, help="trainings at once (1: honest minutes)")
+    p.add_argument("--threads", type=int, default=0, help="train.py --threads of each training")
+    p.add_argument("--races", type=int, default=0, metavar="N", help="N more races per seed")
+    p.add_argument("--tracks", action="store_true", help="the shipped actor on the other tracks")
+    p.add_argument("--actor", type=Path, default=ROOT / "results" / "actor_aalborg.pt",
+                   help="the shipped actor, for --tracks (default results/actor_aalborg.pt)")
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "seeds.md", help="long tables")
+    a = p.parse_args(argv)
+    if a.parallel < 1 or a.races < 0 or a.threads < 0:
+        p.error("--parallel must be >= 1, --races and --threads >= 0")
+    runs = {s: a.runs_dir.resolve() / f"seed{s}" for s in a.seeds}
+    if a.report:
+        if missing := [str(d) for d in runs.values() if not (d / "summary.json").is_file()]:
+            raise SystemExit(f"--report: no finished run in {', '.join(missing)} (run without "
+                             f"--report to train)")
+    pending = list(runs.items())
+    while pending and not a.report:
+        batch, pending = pending[:a.parallel], pending[a.parallel:]
+        procs = {seed: start_training(seed, run_dir, a.threads) for seed, run_dir in batch}
+        procs = {seed: proc for seed, proc in procs.items() if proc is not None}
+        try:
+            failed = [seed for seed, proc in procs.items() if proc.wait() != 0]
+        except KeyboardInterrupt:   # it reached the trainings too: each finishes its episode,
+            for proc in procs.values():                              # saves a checkpoint, stops
+                proc.wait()
+            raise SystemExit("interrupted; the same command resumes the unfinished seeds")
+        if failed:
+            raise SystemExit(f"the training of seed(s) {failed} failed; see their .log files")
+    short = markdown([seed_row(s, d) for s, d in runs.items()])
+    text = ["# Default runs of train.py, per seed\n", short,
+            "\n## §4.2's claims, measured on each final evaluation (plot.claims)\n",
+            markdown([claims_row(s, d) for s, d in runs.items()])]
     if a.races:
-        field = a.opponents or f"train.py's default field, {','.join(PAPER_FIELD)}"
-        print(f"\n{a.races} races from 5th per seed's best actor (3 laps, {field}):")
-        for s in a.seeds:
-            print(races(s, a.races, a.opponents))
-    if a.gtrack and GTRACK.is_file():
-        print("\nG-Track 1 (unseen), greedy, best actor of each seed:")
-        for s in a.seeds:
-            g = evaluate(s, "gtrack", "--track", str(GTRACK), "--eval-max-steps", "5000")[0]["alone"]
-            laps = ", ".join(f"{t:.1f}" for t in g["lap_times_s"]) or "none"
-            print(f"  seed {s}: {g['distance_m']:.0f} m in {g['steps']} steps, {g['laps']} laps "
-                  f"(lap times s: {laps}), ended: {g['end_reason']}")
+        text += [f"\n## {a.races} races from 5th per seed's best actor (grids seeded "
+                 f"{RACE_SEEDS}-{RACE_SEEDS + a.races - 1}, 3 laps, train.PAPER_FIELD)\n",
+                 markdown([races_row(s, d, a.races) for s, d in runs.items()])]
+    if a.tracks:
+        text += [f"\n## {a.actor.name}, greedy and alone, on unseen tracks (2 laps at most)\n",
+                 markdown(track_rows(a.actor, a.runs_dir.resolve()))]
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    train.save(a.out, "".join(text))
+    print(short + f"\n(long tables: {a.out})")
 
 
 if __name__ == "__main__":

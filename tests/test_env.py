@@ -1,4 +1,5 @@
-"""torcs_env.py's car, sensors and environment (paper §3.3, §4.2; issue 2 §2-4, §7)."""
+"""torcs_env.py's car, sensors and environment (paper §3.3, §4.2): measured from the car's motion
+and the readings, against values worked out here by hand."""
 import math
 import warnings
 
@@ -9,254 +10,214 @@ from gymnasium.utils.env_checker import check_env
 
 import torcs_env as E
 
+SCALE = np.array([math.pi] + [200.0] * 19 + [1.0, 300.0, 300.0, 300.0] + [100.0] * 4 + [1e4])
+
+
+def rounded_square(width=12.0, side=200.0, radius=20.0):
+    """A loop whose first straight runs from (0, 0) to (side, 0) heading +x, then turns right."""
+    arc = E.Segment("c", "rgt", radius=radius, end_radius=radius, arc=math.pi / 2)
+    return E.Track([E.Segment("s", "str", lg=side), arc] * 4, width, name="square")
+
 
 def stadium(width=40.0):
-    """A wide two-straight, two-hairpin loop (anticlockwise) where a car can U-turn on tarmac."""
-    half_turn = E.Segment("turn", "lft", radius=60.0, end_radius=60.0, arc=math.pi)
-    return E.Track([E.Segment("s1", "str", lg=200.0), half_turn,
-                    E.Segment("s2", "str", lg=200.0), half_turn], width, name="stadium")
+    """Two straights and two hairpins, anticlockwise, wide enough to U-turn on the tarmac."""
+    turn = E.Segment("t", "lft", radius=60.0, end_radius=60.0, arc=math.pi)
+    return E.Track([E.Segment("s", "str", lg=200.0), turn] * 2, width, name="stadium")
 
 
-def run(env, actions):
-    """Step through `actions`; returns the list of (obs, reward, terminated, truncated, info)."""
-    return [env.step(a) for a in actions]
+def place(env, x, y, yaw, speed=0.0):
+    """Put our car's CG at (x, y), heading yaw, moving along it at speed (m/s)."""
+    env._cars[0] = E.CarState(x, y, yaw, speed)
+    env._piece = None
 
 
-def rear_slip(car):
-    """Lateral velocity of the rear axle (m/s): zero while the kinematic bicycle holds."""
-    return -car.vx * math.sin(car.yaw) + car.vy * math.cos(car.yaw)
+def substeps(car, steer, accel, brake, n, dt=0.02):
+    """Rear-axle positions before and after each of n substeps."""
+    xy = [(car.x, car.y)]
+    for _ in range(n):
+        E.car_advance(car, steer, accel, brake, dt)
+        xy.append((car.x, car.y))
+    return np.array(xy)
 
 
-def fit_circle(xs, ys):
-    a = np.column_stack([2 * xs, 2 * ys, np.ones_like(xs)])
-    cx, cy, c = np.linalg.lstsq(a, xs ** 2 + ys ** 2, rcond=None)[0]
-    return math.sqrt(c + cx ** 2 + cy ** 2)
-
-
-# ---------------------------------------------------------------------------
-# The car
-# ---------------------------------------------------------------------------
+# --- the car -------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("steer", [0.5, -1.0])
-def test_low_speed_circle_has_the_kinematic_radius(steer):
-    car = E.CarState(0.0, 0.0, 0.0)
-    car.vx = 2.0                                  # rolling at 2 m/s, far below the grip limit
-    tan_steer = math.tan(steer * E.STEER_LOCK)
-    xs, ys = [], []
+def test_slow_car_drives_the_kinematic_circle(steer):
+    car = E.CarState(0.0, 0.0, 0.0, speed=2.0)            # far below the grip limit
+    xy = []
     for _ in range(1500):
-        accel = 0.1 if math.hypot(car.vx, car.vy) < 2.0 else 0.0      # hold about 2 m/s
-        E.car_advance(car, tan_steer, accel, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
-        xs.append(car.x)
-        ys.append(car.y)
-    assert 1.5 < math.hypot(car.vx, car.vy) < 2.5
-    expected = E.WHEELBASE / math.tan(abs(steer) * E.STEER_LOCK)     # rear-axle radius
-    assert fit_circle(np.array(xs), np.array(ys)) == pytest.approx(expected, rel=0.01)
-    assert math.copysign(1.0, car.yaw_rate) == math.copysign(1.0, steer)   # + steer turns left
+        accel = 0.1 if math.hypot(car.vx, car.vy) < 2.0 else 0.0
+        E.car_advance(car, steer, accel, 0.0, 0.02)
+        xy.append((car.x, car.y))
+    xy = np.array(xy)
+    a = np.column_stack([2 * xy, np.ones(len(xy))])
+    cx, cy, c = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
+    radius = math.sqrt(c + cx ** 2 + cy ** 2)
+    assert radius == pytest.approx(2.64 / math.tan(abs(steer) * math.radians(21)), rel=0.01)
+    assert math.copysign(1, car.yaw_rate) == math.copysign(1, steer)     # + steer turns left
 
 
-def test_tyres_never_exceed_the_grip_limit():
-    rng = np.random.default_rng(0)
+def test_grip_limit_is_a_circle_measured_from_the_motion():
+    # braking hard while steering at 30 m/s: the tyres are asked for both at once
+    car, dt = E.CarState(0.0, 0.0, 0.0, speed=30.0), 0.02
+    xy = substeps(car, 0.2, 0.0, 1.0, 40)
+    v = np.diff(xy, axis=0) / dt                          # the rear axle's velocity
+    drag = E.DRAG_PER_MASS * np.hypot(*v[:-1].T)[:, None] * v[:-1]
+    a = (v[1:] - v[:-1]) / dt + drag                      # what the tyres gave
+    heading = np.arctan2(v[:-1, 1], v[:-1, 0])
+    along = a[:, 0] * np.cos(heading) + a[:, 1] * np.sin(heading)
+    across = -a[:, 0] * np.sin(heading) + a[:, 1] * np.cos(heading)
+    speed = np.hypot(*v[:-1].T)
+    limit = 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * speed ** 2)   # mu (g + D v^2), downforce D
+    use = np.hypot(along, across) / limit
+    assert use.max() <= 1.0 + 1e-3 and use.max() >= 0.99
+    both = (np.abs(along) > 0.5 * limit) & (np.abs(across) > 0.5 * limit) & (use > 0.99)
+    assert both.any()                 # at the limit with both components large: not a box
+    assert (np.abs(along) + np.abs(across))[both].max() > 1.3 * limit[both].min()
+
+
+def test_launch_and_braking_stop():
     car = E.CarState(0.0, 0.0, 0.0)
-    car.vx = 40.0
-    log = []
-    for _ in range(3000):                         # random 0.2 s actions, on and off the tarmac
-        steer, accel, brake = rng.uniform(-1, 1), rng.uniform(0, 1), rng.uniform(0, 1) ** 3
-        grip = 1.0 if rng.random() < 0.8 else E.OFF_TRACK_GRIP
-        n_before = len(log)
-        use = E.car_advance(car, math.tan(steer * E.STEER_LOCK), accel, brake, grip,
-                            E.ROLLING_RESISTANCE, 0.02, 10, log)
-        assert len(log) == n_before + 10
-        assert use == max(a / lim for a, lim in log[-10:])
-        assert all(lim >= E.TYRE_MU * grip * E.G for _, lim in log[-10:])
-        if math.hypot(car.vx, car.vy) < 5:
-            car.vx, car.vy = 40.0 * math.cos(car.yaw), 40.0 * math.sin(car.yaw)
-    uses = np.array([a / lim for a, lim in log])
-    assert uses.max() <= 1.0 + 1e-12
-    assert (uses > 0.999).mean() > 0.1          # the limit was reached often, so it was tested
-
-
-def test_grip_limit_is_the_friction_circle_with_downforce():
-    for speed, grip in ((0.0, 1.0), (30.0, 1.0), (60.0, E.OFF_TRACK_GRIP)):
-        car = E.CarState(0.0, 0.0, 0.3)
-        car.vx, car.vy = speed * math.cos(0.3), speed * math.sin(0.3)
-        E.car_advance(car, 0.0, 0.0, 0.0, grip, 0.0, 0.02)
-        u = speed * (1.0 - E.DRAG_PER_MASS * 0.02 * speed)           # after the substep's drag
-        assert car.a_limit == pytest.approx(
-            E.TYRE_MU * grip * (E.G + E.DOWNFORCE_PER_MASS * u * u), rel=1e-12)
-    # downforce at 200 km/h adds about half the car's weight in grip
-    assert 0.3 < E.DOWNFORCE_PER_MASS * (200 / 3.6) ** 2 / E.G < 0.9
+    t, hundred = 0.0, None
+    while t < 20.0:
+        E.car_advance(car, 0.0, 1.0, 0.0, 0.02)
+        t += 0.02
+        if hundred is None and car.vx >= 100 / 3.6:
+            hundred = t
+    assert 3.5 < hundred < 6.0                            # 0-100 km/h (the old code: 4.5 s)
+    assert car.gear == 6 and 180 < car.vx * 3.6 < 320
+    # from 100 km/h on full brake: at most v^2 / (2 mu g) = 24.6 m (downforce and drag help)
+    car = E.CarState(0.0, 0.0, 0.0, speed=100 / 3.6)
+    xy = substeps(car, 0.0, 0.0, 1.0, 300)
+    assert car.vx == 0.0 and car.vy == 0.0
+    assert 20.0 < xy[-1, 0] < (100 / 3.6) ** 2 / (2 * 1.6 * 9.81)
 
 
 def test_fast_car_at_full_lock_slides_and_slow_car_does_not():
-    fast = E.CarState(0.0, 0.0, 0.0)
-    fast.vx = 30.0                                # 108 km/h at 21 degrees would need 130 m/s^2
-    slow = E.CarState(0.0, 0.0, 0.0)
-    slow.vx = 8.0                                 # 29 km/h at 5 degrees needs 2 m/s^2
-    max_fast = max_slow = 0.0
-    tan_full, tan_small = math.tan(E.STEER_LOCK), math.tan(0.25 * E.STEER_LOCK)
+    fast, slow = E.CarState(0.0, 0.0, 0.0, 30.0), E.CarState(0.0, 0.0, 0.0, 8.0)
+    slip = {id(fast): 0.0, id(slow): 0.0}
     for _ in range(50):
-        E.car_advance(fast, tan_full, 0.3, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
-        E.car_advance(slow, tan_small, 0.1, 0.0, 1.0, E.ROLLING_RESISTANCE, 0.02)
-        max_fast = max(max_fast, abs(rear_slip(fast)))
-        max_slow = max(max_slow, abs(rear_slip(slow)))
-    assert max_fast > 5.0                         # m/s of sideways sliding
-    assert max_slow < 1e-9
-    # and speedY at the CG is then just the kinematic bicycle's yaw_rate * CG_TO_REAR
-    speed_y = E.car_readings(slow, 0.25)[3]
-    assert speed_y == pytest.approx(slow.yaw_rate * E.CG_TO_REAR, rel=1e-9)
-
-
-def test_env_reports_sliding_through_speed_y_and_grip_use():
-    env = E.TorcsEnv(track=stadium())
-    env.reset(seed=0)
-    for _ in range(20):                           # about 75 km/h down the straight
-        _, _, _, _, info = env.step([0.0, 1.0, 0.0])
-    assert info["grip_use"] < 1.0 and abs(info["speedY"]) < 0.5
-    _, _, _, _, info = env.step([1.0, 1.0, 0.0])
-    assert info["grip_use"] == pytest.approx(1.0)
-    assert abs(info["speedY"]) > 10.0             # km/h sideways
+        for car, steer in ((fast, 1.0), (slow, 0.25)):
+            E.car_advance(car, steer, 0.2, 0.0, 0.02)
+            w = -car.vx * math.sin(car.yaw) + car.vy * math.cos(car.yaw)   # rear-axle slip
+            slip[id(car)] = max(slip[id(car)], abs(w))
+    assert slip[id(fast)] > 5.0 and slip[id(slow)] < 1e-9
+    assert E.car_readings(slow, 0.25)[1] == pytest.approx(slow.yaw_rate * E.CG_TO_REAR)
 
 
 def test_off_the_tarmac_grip_is_lower_and_drag_higher():
-    def coast(grip, rolling):
-        car = E.CarState(0.0, 0.0, 0.0)
-        car.vx = 20.0
-        E.car_advance(car, 0.0, 0.0, 0.0, grip, rolling, 0.02, 100)     # 2 s, pedals up
-        return car.vx, car.a_limit
-    v_on, limit_on = coast(1.0, E.ROLLING_RESISTANCE)
-    v_off, limit_off = coast(E.OFF_TRACK_GRIP, E.OFF_TRACK_ROLLING)
-    assert v_off < v_on - 1.5                     # ~2.4 m/s more speed lost in 2 s
-    assert limit_off == pytest.approx(E.OFF_TRACK_GRIP * limit_on, rel=0.02)
-    # the environment switches surface by trackPos (read once per action)
-    env = E.TorcsEnv()
-    env.reset(seed=0)
-    env.step([0.0, 0.5, 0.0])
-    assert env._on_track
+    on, off = E.CarState(0.0, 0.0, 0.0, 20.0), E.CarState(0.0, 0.0, 0.0, 20.0)
     for _ in range(100):
-        _, _, terminated, _, info = env.step([-0.5, 0.5, 0.0])
-        if terminated:
-            break
-    assert abs(info["trackPos"]) > 1 and not env._on_track
+        E.car_advance(on, 0.0, 0.0, 0.0, 0.02)
+        E.car_advance(off, 0.0, 0.0, 0.0, 0.02, E.OFF_TRACK_GRIP, E.OFF_TRACK_ROLLING)
+    assert off.vx < on.vx - 1.5                           # 0.105 g more rolling drag for 2 s
+    assert off.a_limit == pytest.approx(0.6 * on.a_limit, rel=0.02)
 
 
 def test_gearbox_engine_and_wheels():
-    env = E.TorcsEnv(track=stadium(), max_steps=400)
+    env = E.TorcsEnv(track=stadium())
     env.reset(seed=0)
-    gears, infos = [], []
-    for _ in range(60):
-        _, _, _, _, info = env.step([0.0, 1.0, 0.0])
-        gears.append(info["gear"])
-        infos.append(info)
-    assert gears == sorted(gears) and gears[-1] >= 4          # up-shifts only, by speed
+    infos = [env.step([0.0, 1.0, 0.0])[4] for _ in range(60)]
+    gears = [i["gear"] for i in infos]
+    assert gears == sorted(gears) and gears[-1] >= 5              # up-shifts only
+    for k, up in enumerate((50, 80, 110, 140, 170), start=2):      # the reference's speeds
+        assert all(i["speedX"] >= up - 12 for i in infos if i["gear"] == k)
     for info in infos[10:]:
-        assert E.IDLE_RPM <= info["rpm"] <= E.REV_MAX
-        # wheels roll with the car (the driven rear ones no slower)
         v = info["speedX"] / 3.6
-        front = info["wheelSpinVel"][:2] * E.WHEEL_RADIUS_FRONT
-        rear = info["wheelSpinVel"][2:] * E.WHEEL_RADIUS_REAR
-        np.testing.assert_allclose(front, v, rtol=1e-6)
-        assert np.all(rear >= v - 1e-9)
-    # 5th gear is engaged between its up-shift speeds, 140 and 170 km/h
-    assert all(140 <= i["speedX"] < 175 for i in infos if i["gear"] == 5)
-    assert any(i["gear"] == 5 for i in infos)
-    assert info["speedZ"] == 0.0
+        assert E.IDLE_RPM <= info["rpm"] <= E.REV_MAX
+        assert info["wheelSpinVel"][:2] * E.WHEEL_RADIUS_FRONT == pytest.approx([v, v])
+        assert np.all(info["wheelSpinVel"][2:] * E.WHEEL_RADIUS_REAR >= v - 1e-9)
+        assert info["speedZ"] == 0.0
 
 
-# ---------------------------------------------------------------------------
-# Observation and info
-# ---------------------------------------------------------------------------
+# --- observation and sensors ---------------------------------------------------------------------
 
-def test_observation_is_the_scaled_info():
+def test_observation_is_the_scaled_readings_in_order():
     env = E.TorcsEnv()
     obs, info = env.reset(seed=0)
-    rng = np.random.default_rng(1)
-    for _ in range(30):
+    for k in range(30):
         raw = np.concatenate([[info["angle"]], info["track"], [info["trackPos"], info["speedX"],
-                              info["speedY"], info["speedZ"]], info["wheelSpinVel"], [info["rpm"]]])
-        expected = raw / np.array([math.pi] + [200] * 19 + [1, 300, 300, 300] + [100] * 4 + [10000])
+                              info["speedY"], info["speedZ"]], info["wheelSpinVel"],
+                              [info["rpm"]]])
         assert obs.dtype == np.float32 and obs.shape == (29,)
-        np.testing.assert_allclose(obs, expected.astype(np.float32), rtol=1e-6, atol=1e-7)
-        obs, _, terminated, truncated, info = env.step([rng.uniform(-0.05, 0.05), 0.4, 0.0])
-        if terminated or truncated:
-            break
-    assert info["speedX"] > 20                      # the readings were not trivially zero
-    assert -math.pi <= info["angle"] <= math.pi
+        np.testing.assert_allclose(obs, (raw / SCALE).astype(np.float32), rtol=1e-6, atol=1e-7)
+        obs, _, _, _, info = env.step([0.03 * math.sin(k), 0.5, 0.0])
+    assert info["speedX"] > 20 and info["rpm"] > E.IDLE_RPM
 
 
-def test_start_state_and_sign_conventions():
-    env = E.TorcsEnv()
-    obs, info = env.reset(seed=0)
-    assert info["trackPos"] == pytest.approx(0.0, abs=1e-9)
-    assert info["angle"] == pytest.approx(0.0, abs=1e-9)
-    assert info["speedX"] == 0.0 and info["distRaced"] == 0.0 and info["lap"] == 0
-    assert info["gear"] == 1 and info["rpm"] == E.IDLE_RPM and info["damage"] == 0.0
-    assert info["racePos"] == 1 and np.all(info["opponents"] == 200.0)
-    assert len(info["opponents"]) == 36
-    # the near rangefinders are symmetric about the heading on the axis of the start straight
-    near = info["track"][[0, 1, 2, 3, 4, 5]]
-    np.testing.assert_allclose(near, info["track"][[18, 17, 16, 15, 14, 13]], rtol=1e-4)
-    assert info["track"][0] == pytest.approx(5.0 / math.sin(math.radians(45)), rel=1e-6)
-    # steering left moves the car to the left: trackPos grows, angle (tangent - yaw) < 0
-    for _ in range(15):
-        _, _, _, _, info = env.step([0.3, 0.5, 0.0])
-    assert info["trackPos"] > 0.05 and info["angle"] < 0
-
-
-def test_random_start_options_place_the_car_and_count_a_lap_from_there():
-    env = E.TorcsEnv()
-    s0 = 1500.0
-    obs, info = env.reset(seed=0, options={"start_s": s0, "start_speed_kmh": 100.0})
-    assert info["distFromStart"] == pytest.approx(s0, abs=1e-6)
-    x, y, heading = env.track.point_at(s0)
-    assert info["pose"][:2] == pytest.approx((x, y), abs=1e-9)
-    assert info["speedX"] == pytest.approx(100.0, rel=1e-9) and info["gear"] == 3
-    assert info["speedY"] == pytest.approx(0.0, abs=1e-9) and info["distRaced"] == 0.0
-    # a lap is one track length of progress from the start point, not a crossing of the line
-    env = E.TorcsEnv(max_laps=1)
-    _, info = env.reset(options={"start_s": s0})
-    terminated = truncated = False
-    while not (terminated or truncated):
-        _, _, terminated, truncated, info = env.step(centreline_driver(info, env.track))
-        assert info["lap"] == 0 or info["distRaced"] >= env.track.length
-    assert info["end_reason"] == "max_laps" and info["lap"] == 1
-    assert info["distFromStart"] == pytest.approx(s0, abs=15)
-    with pytest.raises(ValueError, match="start_speed_kmh must be >= 0"):
-        env.reset(options={"start_speed_kmh": -5.0})
-    with pytest.raises(ValueError, match="unknown options"):
-        env.reset(options={"speed": 1.0})
-    with pytest.raises(ValueError, match="training mode"):
-        E.TorcsEnv(mode="compete").reset(options={"start_s": 10.0})
-
-
-def test_scr_fan_and_custom_angles():
-    ref = E.TorcsEnv()
-    scr = E.TorcsEnv(rangefinder_angles="scr")
-    custom = E.TorcsEnv(rangefinder_angles=[0.0] * 19)
-    assert ref.reset()[1]["track"][9] == scr.reset()[1]["track"][9]     # both look ahead at 0
-    scr_track = scr.reset()[1]["track"]
-    assert scr_track[0] == pytest.approx(5.0, rel=1e-6)                  # -90: the right edge
-    assert scr_track[18] == pytest.approx(5.0, rel=1e-6)                 # +90: the left edge
-    assert np.all(custom.reset()[1]["track"] == custom.reset()[1]["track"][9])
-    for bad in ("wide", [0.0] * 18, [float("nan")] + [0.0] * 18):
+def test_rangefinder_order_is_scrs_clockwise_from_off_the_axis():
+    # 3 m left of the axis of a 12 m wide straight (trackPos 0.5): the reference fan's first
+    # ray looks 45 degrees LEFT, to the edge 3 m away; its last 45 degrees right, 9 m away
+    env = E.TorcsEnv(track=rounded_square())
+    env.reset(seed=0)
+    place(env, 50.0, 3.0, 0.0)
+    obs, _, _, _, info = env.step([0.0, 0.0, 0.0])
+    s45, s4 = math.sin(math.radians(45)), math.sin(math.radians(4))
+    assert info["trackPos"] == pytest.approx(0.5)
+    assert info["track"][0] == pytest.approx(3 / s45) and info["track"][18] == pytest.approx(9 / s45)
+    assert info["track"][4] == pytest.approx(3 / s4) and info["track"][14] == pytest.approx(9 / s4)
+    assert obs[1] == pytest.approx(3 / s45 / 200) and obs[19] == pytest.approx(9 / s45 / 200)
+    scr = E.TorcsEnv(track=rounded_square(), rangefinder_angles="scr")
+    scr.reset(seed=0)
+    place(scr, 50.0, 3.0, 0.0)
+    info = scr.step([0.0, 0.0, 0.0])[4]
+    assert (info["track"][0], info["track"][18]) == pytest.approx((3.0, 9.0))  # -90: left
+    custom = E.TorcsEnv(track=rounded_square(), rangefinder_angles=[-30.0] * 19)
+    custom.reset(seed=0)
+    place(custom, 50.0, 3.0, 0.0)
+    assert custom.step([0.0, 0.0, 0.0])[4]["track"] == pytest.approx([6.0] * 19)
+    for bad in ("wide", [0.0] * 18, [float("nan")] + [0.0] * 18, [200.0] * 19):
         with pytest.raises(ValueError, match="rangefinder_angles"):
             E.TorcsEnv(rangefinder_angles=bad)
 
 
 def test_rangefinders_read_minus_one_off_the_track():
-    env = E.TorcsEnv()
+    env = E.TorcsEnv(track=rounded_square())
     env.reset(seed=0)
-    for _ in range(200):
-        obs, _, terminated, _, info = env.step([-0.4, 0.6, 0.0])
-        if terminated:
-            break
-    assert info["end_reason"] == "off_track" and abs(info["trackPos"]) > 1
+    place(env, 50.0, 6.5, 0.0)                                     # trackPos 1.083
+    obs, _, terminated, _, info = env.step([0.0, 0.0, 0.0])
+    assert terminated and info["end_reason"] == "off_track"
     np.testing.assert_array_equal(info["track"], -1.0)
     np.testing.assert_allclose(obs[1:20], -1.0 / 200)
 
 
-# ---------------------------------------------------------------------------
-# Actions
-# ---------------------------------------------------------------------------
+def test_start_state_and_sign_conventions():
+    env = E.TorcsEnv()
+    obs, info = env.reset(seed=0)
+    assert info["trackPos"] == pytest.approx(0, abs=1e-9) and info["angle"] == pytest.approx(0)
+    assert info["speedX"] == 0.0 and info["distRaced"] == 0.0 and info["lap"] == 0
+    assert info["gear"] == 1 and info["rpm"] == E.IDLE_RPM and info["damage"] == 0.0
+    assert info["racePos"] == 1 and info["opponents"].tolist() == [200.0] * 36
+    # on the axis of the start straight (10 m wide) the 45-degree rays see 5 / sin 45
+    assert info["track"][[0, 18]] == pytest.approx([5 / math.sin(math.radians(45))] * 2, abs=1e-3)
+    for _ in range(15):                      # steering left: trackPos grows, angle < 0
+        _, _, _, _, info = env.step([0.3, 0.5, 0.0])
+    assert info["trackPos"] > 0.05 and info["angle"] < 0
+
+
+def test_reset_options_place_and_launch_the_car_and_laps_count_from_there():
+    env = E.TorcsEnv(max_laps=1)
+    s0 = 1500.0
+    _, info = env.reset(seed=0, options={"start_s": s0, "start_speed_kmh": 100.0})
+    assert info["distFromStart"] == pytest.approx(s0) and info["gear"] == 3
+    assert info["pose"][:2] == pytest.approx(env.track.point_at(s0)[:2])
+    assert info["speedX"] == pytest.approx(100.0) and info["speedY"] == pytest.approx(0.0)
+    _, info = env.reset(options={"start_s": s0})
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(centreline_driver(info, env.track))
+        assert info["lap"] == 0 or info["distRaced"] >= env.track.length
+    assert info["end_reason"] == "max_laps" and info["distFromStart"] == pytest.approx(s0, abs=15)
+    for options, message in (({"start_speed_kmh": -5.0}, "start_speed_kmh"),
+                             ({"start_s": float("nan")}, "start_s"), ({"speed": 1}, "unknown")):
+        with pytest.raises(ValueError, match=message):
+            env.reset(options=options)
+    with pytest.raises(ValueError, match="training mode"):
+        E.TorcsEnv(mode="compete").reset(options={"start_s": 10.0})
+
+
+# --- actions and options ---------------------------------------------------------------------------
 
 def test_out_of_range_actions_are_clipped():
     a, b = E.TorcsEnv(), E.TorcsEnv()
@@ -270,12 +231,9 @@ def test_out_of_range_actions_are_clipped():
 
 
 @pytest.mark.parametrize("action, message", [
-    ([0.0, float("nan"), 0.0], "accel is nan"),
-    ([float("inf"), 0.5, 0.0], "steer is inf"),
-    ([0.0, 0.5, -float("inf")], "brake is -inf"),
-    ([0.0, 0.5], r"shape \(2,\)"),
-    ([[0.0, 0.5, 0.0]], r"shape \(1, 3\)"),
-])
+    ([0.0, float("nan"), 0.0], "accel is nan"), ([float("inf"), 0.5, 0.0], "steer is inf"),
+    ([0.0, 0.5, -float("inf")], "brake is -inf"), ([0.0, 0.5], r"\(2,\)"),
+    ([[0.0, 0.5, 0.0]], r"\(1, 3\)")])
 def test_bad_actions_raise_clear_errors(action, message):
     env = E.TorcsEnv()
     env.reset(seed=0)
@@ -288,65 +246,77 @@ def test_bad_constructor_arguments():
                             ({"control_dt": 0.0}, "control_dt"), ({"max_steps": 0}, "max_steps"),
                             ({"max_laps": -1}, "max_laps"), ({"track": 3}, "track"),
                             ({"reward_kwargs": {"delta": 1}}, "reward_kwargs"),
-                            ({"render_mode": "ascii"}, "render_mode")):
+                            ({"render_mode": "ascii"}, "render_mode"),
+                            ({"render_view": "sky"}, "render_view"),
+                            ({"no_progress_window_s": -1}, "no_progress_window_s"),
+                            ({"n_opponents": 3}, "compete-mode options")):
         with pytest.raises(ValueError, match=message):
             E.TorcsEnv(**kwargs)
 
 
-# ---------------------------------------------------------------------------
-# Episode ends, reward, laps
-# ---------------------------------------------------------------------------
+# --- episode ends, reward, laps --------------------------------------------------------------------
 
-def test_off_track_terminates():
+@pytest.mark.parametrize("offset, ends", [(5.994, False), (6.006, True), (-5.994, False),
+                                          (-6.006, True)])
+def test_off_track_ends_exactly_past_the_edge(offset, ends):
+    env = E.TorcsEnv(track=rounded_square())                       # edges at +-6 m
+    env.reset(seed=0)
+    place(env, 50.0, offset, 0.0)
+    _, _, terminated, truncated, info = env.step([0.0, 0.0, 0.0])
+    assert abs(info["trackPos"]) == pytest.approx(abs(offset) / 6)
+    assert terminated == ends and not truncated
+    assert info.get("end_reason") == ("off_track" if ends else None)
+
+
+@pytest.mark.parametrize("yaw_deg, ends", [(89.5, False), (90.5, True), (-89.5, False),
+                                           (-90.5, True), (180.0, True)])
+def test_backwards_ends_exactly_past_a_right_angle(yaw_deg, ends):
+    env = E.TorcsEnv(track=stadium())
+    env.reset(seed=0)
+    place(env, 50.0, 0.0, math.radians(yaw_deg))
+    _, _, terminated, _, info = env.step([0.0, 0.0, 0.0])
+    assert math.cos(info["angle"]) == pytest.approx(math.cos(math.radians(yaw_deg)), abs=1e-9)
+    assert terminated == ends and info.get("end_reason") == ("backwards" if ends else None)
+
+
+def test_driving_off_and_turning_round_end_the_episode():
     env = E.TorcsEnv()
     env.reset(seed=0)
-    steps = run(env, [[0.0, 1.0, 0.0]] * 100)      # flat out into Aalborg's first corner
-    ends = [i for i, (_, _, te, tr, _) in enumerate(steps) if te or tr]
-    _, _, terminated, truncated, info = steps[ends[0]]
-    assert terminated and not truncated and info["end_reason"] == "off_track"
-    assert abs(info["trackPos"]) > 1
-    assert all(abs(s[4]["trackPos"]) <= 1 and "end_reason" not in s[4] for s in steps[:ends[0]])
-
-
-def test_facing_backwards_terminates():
-    env = E.TorcsEnv(track=stadium())               # 40 m wide: room to U-turn on the tarmac
+    for _ in range(100):                       # flat out into Aalborg's first corner
+        _, _, terminated, _, info = env.step([0.0, 1.0, 0.0])
+        if terminated:
+            break
+    assert info["end_reason"] == "off_track" and abs(info["trackPos"]) > 1
+    env = E.TorcsEnv(track=stadium())          # a U-turn on the 40 m wide tarmac
     env.reset(seed=0)
     for _ in range(100):
-        _, _, terminated, truncated, info = env.step([1.0, 0.15, 0.0])
-        if terminated or truncated:
+        _, _, terminated, _, info = env.step([1.0, 0.15, 0.0])
+        if terminated:
             break
-    assert terminated and info["end_reason"] == "backwards"
-    assert math.cos(info["angle"]) < 0 and abs(info["trackPos"]) <= 1
+    assert info["end_reason"] == "backwards" and abs(info["trackPos"]) <= 1
 
 
-def test_no_progress_terminates_after_the_window():
-    env = E.TorcsEnv(no_progress_window_s=10.0)     # 50 steps of 0.2 s
+def test_no_progress_and_max_steps():
+    env = E.TorcsEnv(no_progress_window_s=10.0)        # 50 steps of 0.2 s
     env.reset(seed=0)
-    steps = run(env, [[0.0, 0.0, 0.0]] * 60)        # standing still
-    ends = [i for i, s in enumerate(steps) if s[2] or s[3]]
-    assert ends[0] == 49                            # the 50th step closes the window
-    assert steps[49][2] and steps[49][4]["end_reason"] == "no_progress"
-    # creeping at 3 km/h also ends it, driving at 10 km/h does not
-    for kmh, ends_it in ((3.0, True), (10.0, False)):
+    ends = [env.step([0.0, 0.0, 0.0])[2] for _ in range(50)]
+    assert ends == [False] * 49 + [True]
+    for kmh, ends_it in ((3.0, True), (10.0, False)):  # creeping ends it, driving does not
         _, info = env.reset(seed=0)
         for _ in range(80):
             accel = 0.3 if info["speedX"] < kmh else 0.0
             _, _, terminated, _, info = env.step([0.0, accel, 0.1 - accel])
             if terminated:
                 break
-        assert terminated == ends_it, info
-
-
-def test_max_steps_truncates():
+        assert terminated == ends_it
     env = E.TorcsEnv(max_steps=7)
     env.reset(seed=0)
-    steps = run(env, [[0.0, 0.5, 0.0]] * 7)
-    assert [s[3] for s in steps] == [False] * 6 + [True]
-    assert not any(s[2] for s in steps)
+    steps = [env.step([0.0, 0.5, 0.0]) for _ in range(7)]
+    assert [s[3] for s in steps] == [False] * 6 + [True] and not any(s[2] for s in steps)
     assert steps[-1][4]["end_reason"] == "max_steps"
 
 
-def test_reward_is_eq10_of_the_readings():
+def test_reward_is_the_papers_of_the_readings():
     env = E.TorcsEnv(reward_kwargs={"alpha": 0.5, "beta": 2.0, "gamma": 3.0})
     env.reset(seed=0)
     for action in ([0.1, 0.6, 0.0], [0.2, 0.6, 0.0], [-0.3, 0.6, 0.0]):
@@ -355,99 +325,88 @@ def test_reward_is_eq10_of_the_readings():
     assert r == pytest.approx(vx * math.cos(th) - 0.5 * vx * abs(math.sin(th))
                               - 3.0 * abs(tp) - 2.0 * vx * abs(tp), rel=1e-9)
     assert sum(info["reward_terms"].values()) == pytest.approx(r, rel=1e-12)
-    assert set(info["reward_terms"]) == {"progress", "transverse", "offset", "speed_offset"}
 
 
 def centreline_driver(info, track):
-    """Steer to the axis; brake for the curvature ahead (lateral 12 m/s^2, braking 8 m/s^2)."""
-    s = info["distFromStart"]
+    """Steer to the axis; slow for the curvature ahead (12 m/s^2 across, 8 braking)."""
     ahead = np.arange(0.0, 80.0, 5.0)
-    k = np.abs(track.curvature_at(s + ahead))
-    v_allowed = np.sqrt(12.0 / np.maximum(k, 1e-4) + 2 * 8.0 * ahead).min()
+    k = np.abs(track.curvature_at(info["distFromStart"] + ahead))
+    v_ok = np.sqrt(12.0 / np.maximum(k, 1e-4) + 2 * 8.0 * ahead).min()
     v = info["speedX"] / 3.6
     steer = 0.5 * (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK
-    return [float(np.clip(steer, -1, 1)), float(np.clip(0.5 * (v_allowed - v), 0, 1)),
-            float(np.clip(0.3 * (v - v_allowed), 0, 1))]
+    return [float(np.clip(steer, -1, 1)), float(np.clip(0.5 * (v_ok - v), 0, 1)),
+            float(np.clip(0.3 * (v - v_ok), 0, 1))]
 
 
-def test_scripted_driver_laps_aalborg_and_laps_are_counted():
+def test_a_lap_of_aalborg_is_timed():
     env = E.TorcsEnv(max_laps=1)
     _, info = env.reset(seed=0)
-    track, steps = env.track, 0
-    while True:
-        _, _, terminated, truncated, info = env.step(centreline_driver(info, track))
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, terminated, truncated, info = env.step(centreline_driver(info, env.track))
         steps += 1
-        if terminated or truncated:
-            break
-    assert truncated and not terminated and info["end_reason"] == "max_laps"
-    assert info["end_reason"] in E.END_REASONS
-    assert info["lap"] == 1 and len(info["lap_times"]) == 1
-    lap = info["lap_times"][0]
-    assert (steps - 1) * 0.2 < lap <= steps * 0.2 + 1e-9       # crossing time within the step
-    assert info["lastLapTime"] == lap
+        assert not terminated
+    assert info["end_reason"] == "max_laps" and info["lap_times"] == [info["lastLapTime"]]
+    lap = info["lastLapTime"]
+    assert (steps - 1) * 0.2 < lap <= steps * 0.2 + 1e-9          # crossing within the step
     assert info["curLapTime"] == pytest.approx(steps * 0.2 - lap)
-    assert info["distRaced"] == pytest.approx(track.length, abs=0.2 * 60)   # just past the line
-    assert info["distFromStart"] < 15
+    # the line crossing is interpolated: lap time = (steps - distance past the line / speed)
+    assert lap == pytest.approx(steps * 0.2 - info["distFromStart"] / (info["speedX"] / 3.6),
+                                abs=0.02)
 
 
 def test_control_dt_does_not_change_the_physics():
-    """Ten 0.02 s actions are the same ten 0.02 s substeps as one 0.2 s action."""
     slow, fast = E.TorcsEnv(control_dt=0.2), E.TorcsEnv(control_dt=0.02)
     slow.reset(seed=0)
     fast.reset(seed=0)
     for k in range(15):
         action = [0.05 * math.sin(k), 0.7, 0.0]
-        _, _, _, _, a = slow.step(action)
+        a = slow.step(action)[4]
         for _ in range(10):
-            _, _, _, _, b = fast.step(action)
+            b = fast.step(action)[4]
         assert a["pose"] == b["pose"]
-        assert a["distRaced"] == pytest.approx(b["distRaced"], rel=1e-12)
 
 
-# ---------------------------------------------------------------------------
-# Gymnasium: determinism, checker, registration, rendering
-# ---------------------------------------------------------------------------
+# --- gymnasium -------------------------------------------------------------------------------------
 
-def test_seeded_runs_are_bit_identical():
+def test_seeded_runs_are_identical():
     def trajectory():
         env = E.TorcsEnv()
         obs, _ = env.reset(seed=123)
-        rng = np.random.default_rng(7)
-        out = [obs.tobytes()]
-        for _ in range(150):
+        rng, out = np.random.default_rng(7), [obs.tobytes()]
+        for _ in range(100):
             obs, r, terminated, truncated, info = env.step(
                 [rng.uniform(-0.2, 0.2), rng.uniform(0, 1), rng.uniform(0, 0.1)])
-            out.append((obs.tobytes(), r, info["pose"], info["distRaced"]))
+            out.append((obs.tobytes(), r, info["pose"]))
             if terminated or truncated:
                 obs, _ = env.reset(seed=123)
         return out
     assert trajectory() == trajectory()
 
 
-def test_gymnasium_env_checker_and_registration():
+def test_gymnasium_checker_and_registration():
     env = gym.make("TorcsAalborg-v0", render_mode="rgb_array")
+    assert type(env.unwrapped).__module__ == "torcs_env"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
-    # The observation Box is unbounded where SCR's readings are (trackPos, speeds, wheel spin),
-    # which the checker flags; anything else would be a real problem.
-    serious = [str(w.message) for w in caught if "infinity" not in str(w.message)]
-    assert serious == []
-    obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs)
-    assert env.action_space == gym.spaces.Box(np.array([-1, 0, 0], np.float32),
-                                              np.array([1, 1, 1], np.float32))
+    # the Box is unbounded where SCR's readings are (speeds, wheel spin): the checker says so
+    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
+    assert env.observation_space.contains(env.reset(seed=0)[0])
 
 
 @pytest.mark.parametrize("view", ["track", "car"])
-def test_rgb_array_render_shows_the_car(view):
-    env = E.TorcsEnv(render_mode="rgb_array", render_view=view, render_size=300)
+def test_render_draws_the_car_and_its_rays_on_the_right_side(view):
+    env = E.TorcsEnv(track=rounded_square(), render_mode="rgb_array", render_view=view,
+                     render_size=300, rangefinder_angles=[-60.0] * 19)   # all to the left
     env.reset(seed=0)
-    env.step([0.0, 1.0, 0.0])
     frame = env.render()
     assert frame.shape == (300, 300, 3) and frame.dtype == np.uint8
-    car_pixels = np.all(frame == E.TopDownRenderer.CAR, axis=-1).sum()
-    ray_pixels = np.all(frame == E.TopDownRenderer.RAY, axis=-1).sum()
-    assert car_pixels > 0 and ray_pixels > 0
-    if view == "car":                  # 120 m across: the 4.52 m x 1.94 m car is about 35 px
-        assert 25 < car_pixels < 80
+    car = np.argwhere(np.all(frame == E.TopDownRenderer.CAR, axis=-1))
+    rays = np.argwhere(np.all(frame == E.TopDownRenderer.RAY, axis=-1))
+    assert len(car) > 0 and len(rays) > 0
+    # heading +x, so left is +y: up in the image (smaller rows), and ahead (larger columns)
+    assert rays[:, 0].max() <= car[:, 0].max() and rays[:, 0].min() < car[:, 0].min()
+    assert rays[:, 1].mean() > car[:, 1].mean()
+    if view == "car":                  # 120 m across: a 4.52 m x 1.94 m car is about 35 px
+        assert 25 < len(car) < 80

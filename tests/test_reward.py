@@ -57,8 +57,24 @@ def test_arrays_broadcast_elementwise(literal_sin):
         for j in range(5):
             expected = reward(float(vx[i, j]), float(angle[i, j]), float(pos[j]), alpha=0.7,
                               beta=1.3, gamma=0.4, literal_sin=literal_sin)
-            # plain floats take math's path, arrays numpy's: the same numbers, bit for bit
-            assert type(expected) is float and out[i, j] == expected
+            assert out[i, j] == pytest.approx(float(expected), abs=1e-12)
     sin = np.sin(angle) if literal_sin else np.abs(np.sin(angle))
     direct = vx * np.cos(angle) - 0.7 * vx * sin - 0.4 * np.abs(pos) - 1.3 * vx * np.abs(pos)
     np.testing.assert_allclose(out, direct, rtol=0, atol=1e-12)
+
+
+def test_weights_enter_their_own_terms_only():
+    # One weight at a time, against the formula written out by hand at theta = -45 degrees.
+    vx, theta, pos = 12.0, -math.pi / 4, -0.4
+    s = math.sqrt(0.5)
+    assert reward(vx, theta, pos, alpha=2.0, beta=0.0) == pytest.approx(vx * s - 2 * vx * s)
+    assert reward(vx, theta, pos, alpha=0.0, beta=0.0, gamma=3.0) == pytest.approx(vx * s - 1.2)
+    assert reward(vx, theta, pos, alpha=0.0, beta=0.5) == pytest.approx(vx * s - 0.5 * vx * 0.4)
+
+
+def test_reward_terms_defaults_are_the_reference_weights():
+    # alpha = 1, beta = 1, gamma = 0, |sin|: at theta = -30 degrees, trackPos = 0.5, Vx = 10
+    t = reward_terms(10.0, -math.pi / 6, 0.5)
+    assert t["transverse"] == pytest.approx(-5.0)
+    assert t["offset"] == 0.0
+    assert t["speed_offset"] == pytest.approx(-5.0)

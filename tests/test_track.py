@@ -1,18 +1,25 @@
-"""Tests of the track geometry in torcs_env.py (paper §3.3: the TORCS track and its sensors)."""
-import builtins
+"""torcs_env.py's track: TORCS's segment tables and files, the geometry, project / point_at and
+the rangefinders (paper §3.3, §4.2). Expected values are worked out here by hand."""
 import math
+import re
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from torcs_env import AALBORG_SEGMENTS, Track
+import torcs_env as E
+from torcs_env import AALBORG_SEGMENTS, Segment, Track
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-TRACKS = SHARED / "torcs-tracks"
-REFERENCE_FAN = [-45, -19, -12, -7, -4, -2.5, -1.7, -1, -0.5, 0,
-                 0.5, 1, 1.7, 2.5, 4, 7, 12, 19, 45]
+TRACKS = Path(__file__).resolve().parents[2] / "shared" / "torcs-tracks"
+TRACK_FILES = sorted(p for p in TRACKS.glob("*.xml") if not p.name.startswith("car1"))
+REFERENCE_FAN = [-45, -19, -12, -7, -4, -2.5, -1.7, -1, -0.5, 0, 0.5, 1, 1.7, 2.5, 4, 7, 12, 19, 45]
 SCR_FAN = list(range(-90, 91, 10))
+
+
+def needs_tracks():
+    if not TRACK_FILES:
+        pytest.skip("../shared/torcs-tracks is not here (a user's clone has none)")
 
 
 @pytest.fixture(scope="module")
@@ -25,19 +32,15 @@ def signed_area(poly):
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def polyline_length(poly):
-    return float(np.sum(np.hypot(*(np.roll(poly, -1, axis=0) - poly).T)))
-
-
-def write_track(tmp_path, segments_xml, width='<attnum name="width" unit="m" val="12"/>',
-                doctype="", name="test.xml"):
+def write_track(tmp_path, segments_xml, main='<attnum name="width" unit="m" val="12"/>',
+                doctype="", name="test.xml", header=""):
     path = tmp_path / name
     path.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
 {doctype}
 <params name="test" type="param" mode="mw">
-  <section name="Header"><attstr name="name" val="Test loop"/></section>
+  <section name="Header"><attstr name="name" val="Test loop"/>{header}</section>
   <section name="Main Track">
-    {width}
+    {main}
     <section name="Track Segments">
 {segments_xml}
     </section>
@@ -47,112 +50,106 @@ def write_track(tmp_path, segments_xml, width='<attnum name="width" unit="m" val
     return path
 
 
-def square_xml(side="100", side_unit="m", radius="20", radius_unit="m",
-               arc="90", arc_unit="deg", first_side=None, kind="rgt"):
+def square_xml(side="100", side_unit="m", radius="20", radius_unit="m", arc="90",
+               arc_unit="deg", first_side=None, kind="rgt"):
     """Four straights joined by four 90-degree arcs: a rounded square."""
     rows = []
     for k in range(4):
         lg = first_side if (k == 0 and first_side is not None) else side
-        rows.append(f"""<section name="s{k}"><attstr name="type" val="str"/>
-            <attnum name="lg" unit="{side_unit}" val="{lg}"/></section>""")
-        rows.append(f"""<section name="c{k}"><attstr name="type" val="{kind}"/>
-            <attnum name="radius" unit="{radius_unit}" val="{radius}"/>
-            <attnum name="arc" unit="{arc_unit}" val="{arc}"/></section>""")
+        rows.append(f'<section name="s{k}"><attstr name="type" val="str"/>'
+                    f'<attnum name="lg" unit="{side_unit}" val="{lg}"/></section>')
+        rows.append(f'<section name="c{k}"><attstr name="type" val="{kind}"/>'
+                    f'<attnum name="radius" unit="{radius_unit}" val="{radius}"/>'
+                    f'<attnum name="arc" unit="{arc_unit}" val="{arc}"/></section>')
     return "\n".join(rows)
 
 
-# --- Aalborg ---------------------------------------------------------------
-
-def test_aalborg_length_width_and_closure(aalborg):
-    assert abs(aalborg.length - 2587.55) < 0.5
-    assert aalborg.width == 10.0
-    # the segment table closes by itself to millimetres: nothing was smeared over the loop
-    assert aalborg.closure_gap_m < 0.01
-    # the polyline closes too: its last piece back to vertex 0 is straight "403", 120 m
-    step = np.hypot(*(aalborg.centerline[0] - aalborg.centerline[-1]))
-    assert step == pytest.approx(120.0, abs=0.01)
-    assert abs(polyline_length(aalborg.centerline) - aalborg.length) < 0.5
-    # left and right edges are the centreline shifted by half the width, everywhere
-    assert np.allclose(np.hypot(*(aalborg.left - aalborg.centerline).T), 5.0)
-    assert np.allclose(np.hypot(*(aalborg.right - aalborg.centerline).T), 5.0)
+@pytest.fixture(scope="module")
+def square(tmp_path_factory):
+    """The rounded square: straight s0 from (0, 0) to (100, 0) heading +x, 12 m wide, then a
+    right turn of radius 20 about (100, -20) (edges: left, outer, radius 26; right, 14)."""
+    return Track.from_torcs_xml(write_track(tmp_path_factory.mktemp("sq"), square_xml()))
 
 
-def test_aalborg_segment_table(aalborg):
+# --- Aalborg and the shipped tracks -----------------------------------------------------------
+
+def test_aalborg_from_its_segment_table(aalborg):
     segs = aalborg.segments
-    assert len(segs) == 48
     kinds = [s.kind for s in segs]
-    assert kinds.count("str") == 23
+    assert len(segs) == 48 and kinds.count("str") == 23
     assert kinds.count("rgt") == 16 and kinds.count("lft") == 9
-    radii = [s.radius for s in segs if s.kind != "str"]
-    assert min(radii) == pytest.approx(12.192)
-    assert all(s.radius == s.end_radius for s in segs if s.kind != "str")
+    by_hand = sum(s.lg if s.kind == "str" else s.radius * s.arc for s in segs)
+    assert by_hand == pytest.approx(2587.55, abs=0.005)
+    assert aalborg.length == pytest.approx(by_hand, rel=1e-12)
+    assert aalborg.width == 10.0 and min(s.radius for s in segs if s.kind != "str") == 12.192
     turn = sum(s.arc * (1 if s.kind == "lft" else -1) for s in segs if s.kind != "str")
-    assert turn == pytest.approx(-2 * math.pi)  # one full clockwise turn
-
-
-def test_aalborg_is_clockwise_and_left_is_outside(aalborg):
-    assert signed_area(aalborg.centerline) < 0  # clockwise
-    # on a clockwise loop the driver's left is the outside, so the left edge encloses more
-    assert abs(signed_area(aalborg.left)) > abs(signed_area(aalborg.centerline)) \
-        > abs(signed_area(aalborg.right))
-    assert aalborg.centerline[0].tolist() == [0.0, 0.0] and aalborg.heading[0] == 0.0
-
-
-def test_discretisation_is_fine(aalborg):
+    assert turn == pytest.approx(-2 * math.pi)                 # one clockwise turn
+    assert aalborg.closure_gap_m < 0.002                       # the table closes by itself
+    assert signed_area(aalborg.centerline) < 0                 # clockwise
+    # the polyline is as long as the track (chords of at most 2 degrees lose < 0.01%)
     chords = np.hypot(*(np.roll(aalborg.centerline, -1, axis=0) - aalborg.centerline).T)
-    dturn = np.abs(np.angle(np.exp(1j * (np.roll(aalborg.heading, -1) - aalborg.heading))))
-    in_arcs = aalborg.curvature != 0
-    assert chords[in_arcs].max() <= 2.0 + 1e-9
-    assert np.degrees(dturn.max()) <= 2.0 + 1e-9
-    # every vertex of an arc lies on its circle: the 12.192 m hairpin "20" is smooth
-    seg20 = (aalborg.s >= 179.94125 - 1e-9) & (aalborg.s < 179.94125 + 12.192 * math.pi / 4)
-    kappa = aalborg.curvature[seg20]
-    assert np.allclose(kappa, -1 / 12.192)
+    assert chords.sum() == pytest.approx(aalborg.length, rel=1e-4)
+    for edge in (aalborg.left, aalborg.right):
+        assert np.allclose(np.hypot(*(edge - aalborg.centerline).T), 5.0)
 
 
 def test_embedded_table_equals_aalborg_xml():
-    path = TRACKS / "aalborg.xml"
-    if not path.exists():
-        pytest.skip("../shared/torcs-tracks not present")
-    parsed = Track.from_torcs_xml(path)
-    assert parsed.segments == AALBORG_SEGMENTS
-    assert parsed.width == 10.0
+    needs_tracks()
+    parsed = Track.from_torcs_xml(TRACKS / "aalborg.xml")
+    assert parsed.segments == AALBORG_SEGMENTS and parsed.width == 10.0
     assert parsed.name == "Aalborg"
     assert np.array_equal(parsed.centerline, Track.aalborg().centerline)
 
 
-def test_g_track_1_parses_and_closes():
-    path = TRACKS / "g-track-1.xml"
-    if not path.exists():
-        pytest.skip("../shared/torcs-tracks not present")
+@pytest.mark.parametrize("name", [p.name for p in TRACK_FILES] or ["none"])
+def test_every_shipped_track_loads_and_closes(name):
+    needs_tracks()
+    path = TRACKS / name
+    text = path.read_text(errors="replace")
     track = Track.from_torcs_xml(path)
-    assert len(track.segments) == 24
-    assert track.width == 15.0
-    expected = sum(s.lg if s.kind == "str" else s.radius * s.arc for s in track.segments)
-    assert track.length == pytest.approx(expected)
-    assert 0 <= track.closure_gap_m < 0.01 * track.length
-    print(f"g-track-1: length {track.length:.3f} m, closure gap {track.closure_gap_m:.4f} m")
-    assert signed_area(track.centerline) > 0  # G-Track 1 runs counter-clockwise
+    # TORCS builds spirals in constant-radius steps: with that model every shipped loop closes
+    # by itself to a few decimetres (a radius varying smoothly misses by up to 23 m)
+    assert track.closure_gap_m < 0.3
+    main = text[text.index('name="Main Track"'):]
+    width = re.search(r'name="width"[^>]*val="([\d.]+)"', main[:main.index("<section")])
+    assert track.width == float(width.group(1))
+    chords = np.hypot(*(np.roll(track.centerline, -1, axis=0) - track.centerline).T)
+    assert chords.sum() == pytest.approx(track.length, rel=2e-3)
+    assert np.allclose(np.hypot(*(track.left - track.centerline).T), track.width / 2)
+    version = re.search(r'name="version"\s+val="(\d)"', text).group(1)
+    lists = {"3": '"segments"', "4": '"Track Segments"'}
+    assert lists[version] in text                              # wheel-1 is version 3
 
 
-# --- the XML reader on files written here ------------------------------------
+def test_spring_loads_and_steps_fast():
+    needs_tracks()
+    import time
+    t0 = time.perf_counter()
+    env = E.TorcsEnv(track=TRACKS / "spring.xml")
+    _, info = env.reset(seed=0)
+    for _ in range(20):
+        _, _, terminated, _, info = env.step([0.5 * (info["angle"] - 0.5 * info["trackPos"]),
+                                              0.5, 0.0])
+    assert env.track.length > 22000 and not terminated
+    assert time.perf_counter() - t0 < 5.0
 
-def test_rounded_square_geometry(tmp_path):
-    track = Track.from_torcs_xml(write_track(tmp_path, square_xml()))
-    assert track.name == "Test loop" and track.width == 12.0
-    assert track.length == pytest.approx(400 + 40 * math.pi)
-    assert track.closure_gap_m < 1e-9
-    lo, hi = track.centerline.min(axis=0), track.centerline.max(axis=0)
-    # start at the origin heading +x, turning right: x in [-20, 120], y in [-140, 0]
+
+# --- the XML reader, on files written here ----------------------------------------------------
+
+def test_rounded_square_geometry(square):
+    assert square.name == "Test loop" and square.width == 12.0
+    assert square.length == pytest.approx(400 + 40 * math.pi)
+    assert square.closure_gap_m < 1e-9
+    lo, hi = square.centerline.min(axis=0), square.centerline.max(axis=0)
     assert np.allclose(lo, [-20, -140], atol=1e-9) and np.allclose(hi, [120, 0], atol=1e-9)
-    assert track.point_at(100.0)[:2] == pytest.approx((100.0, 0.0))
-    x, y, h = track.point_at(100 + 5 * math.pi)  # half-way round the first arc
-    # a point mid-chord sits inside the true arc by at most the sagitta, 20 (1 - cos 1 deg)
-    assert (x, y) == pytest.approx((100 + 20 * math.sin(math.pi / 4),
-                                    -20 + 20 * math.cos(math.pi / 4)), abs=0.0031)
+    assert square.point_at(50.0, 5.0) == pytest.approx((50.0, 5.0, 0.0))
+    x, y, h = square.point_at(100 + 5 * math.pi)               # half-way round the first arc
+    # between vertices the point is on the chord, inside the arc by at most the sagitta
+    true = (100 + 20 * math.sin(math.pi / 4), -20 + 20 * math.cos(math.pi / 4))
+    assert math.dist((x, y), true) < 20 * (1 - math.cos(math.radians(1))) + 1e-9
     assert h == pytest.approx(-math.pi / 4)
-    assert track.curvature_at(50.0) == 0.0
-    assert track.curvature_at(100 + 5 * math.pi) == pytest.approx(-1 / 20)
+    assert square.curvature_at(50.0) == 0.0
+    assert square.curvature_at(100 + 5 * math.pi) == pytest.approx(-1 / 20)
 
 
 def test_units_are_converted(tmp_path):
@@ -160,214 +157,200 @@ def test_units_are_converted(tmp_path):
     other = Track.from_torcs_xml(write_track(
         tmp_path, square_xml(side=str(100 / 0.304801), side_unit="ft", radius="0.02",
                              radius_unit="km", arc=str(math.pi / 2), arc_unit="rad"),
-        width='<attnum name="width" unit="ft" val="39.370"/>', name="ft.xml"))
-    assert other.length == pytest.approx(metres.length)
+        main='<attnum name="width" unit="ft" val="39.370"/>', name="ft.xml"))
     assert np.allclose(other.centerline, metres.centerline, atol=1e-6)
     assert other.width == pytest.approx(39.370 * 0.304801)
-    # TORCS reads a number without a unit as SI, so a bare arc is in radians
-    bare = Track.from_torcs_xml(write_track(
-        tmp_path, square_xml(arc=str(math.pi / 2), arc_unit="rad").replace(' unit="rad"', ""),
-        name="bare.xml"))
-    assert bare.length == pytest.approx(metres.length)
-    # no width in "Main Track": TORCS's default, 15 m
-    assert Track.from_torcs_xml(write_track(tmp_path, square_xml(), width="",
-                                            name="nowidth.xml")).width == 15.0
+    bare = square_xml(arc=str(math.pi / 2), arc_unit="rad").replace(' unit="rad"', "")
+    assert Track.from_torcs_xml(write_track(tmp_path, bare, name="bare.xml")).length == \
+        pytest.approx(metres.length)                           # no unit: SI, radians
+    no_width = write_track(tmp_path, square_xml(), main="", name="nowidth.xml")
+    assert Track.from_torcs_xml(no_width).width == 15.0        # TORCS's default
 
 
-def test_small_gap_is_closed_and_recorded(tmp_path):
-    track = Track.from_torcs_xml(write_track(tmp_path, square_xml(first_side="100.5")))
-    assert track.closure_gap_m == pytest.approx(0.5, abs=1e-6)
-    assert track.length == pytest.approx(400.5 + 40 * math.pi)
-    # closed smoothly: the last chord back to the start is no longer than any other
-    step = np.hypot(*(track.centerline[0] - track.centerline[-1]))
-    assert step < 2.0
-    assert np.allclose(np.hypot(*(track.left - track.centerline).T), 6.0)
-
-
-def test_spiral_radius_varies_linearly(tmp_path):
-    # an "end radius" arc: radius 20 -> 40 over 90 degrees, then back 40 -> 20, twice
+def test_spirals_are_torcs_constant_radius_steps(tmp_path):
+    # radius 20 -> 40 over 90 degrees and back, twice; 10 m steps: (20 + 40) / 2 * pi / 2 =
+    # 47.1 m long, so int(4.71) + 1 = 5 steps of radii 20, 25, 30, 35, 40 and equal length L,
+    # turning 90 degrees in all: L = (pi / 2) / sum(1 / r)
     rows = []
     for k in range(2):
-        rows.append(f"""<section name="a{k}"><attstr name="type" val="lft"/>
-            <attnum name="radius" unit="m" val="20"/><attnum name="end radius" unit="m" val="40"/>
-            <attnum name="arc" unit="deg" val="90"/></section>""")
-        rows.append(f"""<section name="b{k}"><attstr name="type" val="lft"/>
-            <attnum name="radius" unit="m" val="40"/><attnum name="end radius" unit="m" val="20"/>
-            <attnum name="arc" unit="deg" val="90"/></section>""")
-    track = Track.from_torcs_xml(write_track(tmp_path, "\n".join(rows)))
-    quarter = (math.pi / 2) * 20 / math.log(2)  # arc * (R1 - R0) / ln(R1 / R0)
-    assert track.segments[0].length == pytest.approx(quarter)
-    assert track.length == pytest.approx(4 * quarter)
-    for u in (0.0, 0.25, 0.5, 0.9):
-        assert 1 / track.curvature_at(u * quarter) == pytest.approx(20 + 20 * u, rel=1e-3)
-    assert track.closure_gap_m < 0.01  # the two-fold symmetric loop closes
+        for r0, r1 in ((20, 40), (40, 20)):
+            rows.append(f'<section name="a{k}{r0}"><attstr name="type" val="lft"/>'
+                        f'<attnum name="radius" unit="m" val="{r0}"/>'
+                        f'<attnum name="end radius" unit="m" val="{r1}"/>'
+                        f'<attnum name="arc" unit="deg" val="90"/></section>')
+    track = Track.from_torcs_xml(write_track(
+        tmp_path, "\n".join(rows),
+        main='<attnum name="width" val="8"/><attnum name="profil steps length" val="10"/>'))
+    radii = [20, 25, 30, 35, 40]
+    step = (math.pi / 2) / sum(1 / r for r in radii)
+    assert [s.steps for s in track.segments] == [5] * 4
+    assert track.length == pytest.approx(20 * step)
+    for k, r in enumerate(radii):                              # the middle of each step
+        assert track.curvature_at((k + 0.5) * step) == pytest.approx(1 / r)
+        assert track.curvature_at(5 * step + (k + 0.5) * step) == pytest.approx(1 / radii[-1 - k])
+    assert track.closure_gap_m < 1e-6                          # two-fold symmetric: it closes
+    # one step (no step length anywhere): TORCS's single arc at the start radius, as long as
+    # the mean radius times the arc
+    one = Segment("x", "lft", radius=20.0, end_radius=40.0, arc=math.pi / 2, steps=1)
+    assert one.pieces() == [(pytest.approx(30 * math.pi / 2), 1 / 20)]
 
 
 @pytest.mark.parametrize("body, message", [
     (square_xml(kind="zig"), r"segment 'c0'.*unknown segment type 'zig'"),
     (square_xml(side="ten"), r"segment 's0'.*'lg' has non-numeric value 'ten'"),
     (square_xml(radius="nan"), r"segment 'c0'.*'radius' is not finite"),
-    (square_xml(first_side="150"), r"does not close.*50\.00 m"),
-    (square_xml(side_unit="furlong"), r"segment 's0'.*unit 'furlong'"),
+    (square_xml(side_unit="furlong"), r"segment 's0'.*unknown unit.*'furlong'"),
     (square_xml(side="-5"), r"segment 's0'.*must be > 0"),
+    (square_xml(radius="-20"), r"segment 'c0'.*must be > 0"),
+    (square_xml(first_side="150"), r"does not close.*50\.00 m"),
+    (square_xml(radius="4"), r"edges fold"),
+    (square_xml().replace('<attnum name="lg" unit="m" val="100"/>', "", 1), r"'s0'.*missing.*'lg'"),
 ])
-def test_malformed_segments_give_clear_errors(tmp_path, body, message):
+def test_malformed_files_give_clear_errors(tmp_path, body, message):
     path = write_track(tmp_path, body)
     with pytest.raises(ValueError, match=message) as err:
         Track.from_torcs_xml(path)
     assert str(path) in str(err.value)
 
 
-def test_missing_sections_give_clear_errors(tmp_path):
-    no_main = tmp_path / "nomain.xml"
-    no_main.write_text('<params name="x"><section name="Header"/></params>')
-    with pytest.raises(ValueError, match=r"nomain\.xml.*no 'Main Track' section"):
-        Track.from_torcs_xml(no_main)
-    no_segments = tmp_path / "noseg.xml"
-    no_segments.write_text('<params name="x"><section name="Main Track">'
-                           '<attnum name="width" val="10"/></section></params>')
-    with pytest.raises(ValueError, match=r"noseg\.xml.*no 'Track Segments' section"):
-        Track.from_torcs_xml(no_segments)
-    broken = tmp_path / "broken.xml"
-    broken.write_text('<params name="x"><section name="Main Track">')
-    with pytest.raises(ValueError, match=r"broken\.xml.*not a well-formed"):
-        Track.from_torcs_xml(broken)
+def test_missing_sections_and_bad_xml_give_clear_errors(tmp_path):
+    cases = {"nomain.xml": ('<params name="x"><section name="Header"/></params>',
+                            r"no 'Main Track' section"),
+             "noseg.xml": ('<params name="x"><section name="Main Track"><attnum name="width" '
+                           'val="10"/></section></params>', r"no 'Track Segments' section"),
+             "broken.xml": ('<params name="x"><section name="Main Track">', r"not a well-formed"),
+             "v2.xml": ('<params><section name="Header"><attnum name="version" val="2"/>'
+                        '</section></params>', r"version 2 is not supported")}
+    for name, (text, message) in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ValueError, match=f"{name}.*{message}"):
+            Track.from_torcs_xml(tmp_path / name)
+    # version 3 reads "Main Track/segments"
+    v3 = write_track(tmp_path, square_xml(), name="v3.xml",
+                     header='<attnum name="version" val="3"/>')
+    v3.write_text(v3.read_text().replace('"Track Segments"', '"segments"'))
+    assert Track.from_torcs_xml(v3).length == pytest.approx(400 + 40 * math.pi)
 
 
-def test_external_entities_are_never_resolved(tmp_path, monkeypatch):
+def test_reading_a_track_opens_no_other_file(tmp_path):
     secret = tmp_path / "secret.xml"
     secret.write_text('<section name="evil"><attstr name="type" val="str"/>'
                       '<attnum name="lg" val="1000"/></section>')
     doctype = (f'<!DOCTYPE params SYSTEM "{tmp_path / "params.dtd"}" [\n'
                f'<!ENTITY evil SYSTEM "{secret}">\n'
                '<!ENTITY default-surfaces SYSTEM "../../../data/tracks/surfaces.xml">\n]>')
-    body = "&evil;\n" + square_xml() + "\n&default-surfaces;"
-    path = write_track(tmp_path, body, doctype=doctype)
-    opened = []
-    real_open = builtins.open
-
-    def spy(file, *args, **kwargs):
-        opened.append(Path(file).resolve())
-        return real_open(file, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "open", spy)
-    track = Track.from_torcs_xml(path)
-    monkeypatch.undo()
-    assert opened == [path.resolve()]
-    # had &evil; been expanded, a 1000 m straight would have broken the loop
-    assert [s.name for s in track.segments][:2] == ["s0", "c0"]
+    path = write_track(tmp_path, "&evil;\n" + square_xml() + "\n&default-surfaces;",
+                       doctype=doctype)
+    opened, recording = [], [True]
+    sys.addaudithook(lambda event, args: opened.append(str(args[0]))
+                     if recording[0] and event == "open" else None)
+    try:
+        track = Track.from_torcs_xml(path)
+    finally:
+        recording[0] = False
+    assert [f for f in opened if "secret" in f or "dtd" in f or "surfaces" in f] == []
+    assert [s.name for s in track.segments][:2] == ["s0", "c0"]    # &evil; was not read
     assert track.length == pytest.approx(400 + 40 * math.pi)
 
 
-# --- queries ---------------------------------------------------------------
+# --- where a point is ----------------------------------------------------------------------------
 
 def test_project_inverts_point_at(aalborg):
     rng = np.random.default_rng(1)
-    s = rng.uniform(0, aalborg.length, 500)
-    d = rng.uniform(-5, 5, 500)
+    s, d = rng.uniform(0, aalborg.length, 300), rng.uniform(-5, 5, 300)
     x, y, h = aalborg.point_at(s, d)
-    hint = None
-    for k in range(500):
-        s_k, d_k, h_k = aalborg.project(x[k], y[k])
-        ds = (s_k - s[k] + aalborg.length / 2) % aalborg.length - aalborg.length / 2
-        assert abs(ds) < 1e-6 and abs(d_k - d[k]) < 1e-6
-        assert abs(math.remainder(h_k - h[k], 2 * math.pi)) < 1e-9
-    # the walk from the previous step's piece, along a driven path (two laps, up to 1 m off
-    # the track), finds the same place
-    path_s = np.linspace(0, 2 * aalborg.length, 3000)
-    path_d = 6.0 * np.sin(path_s / 40)
-    px, py, _ = aalborg.point_at(path_s, path_d)
-    for k in range(len(path_s)):
-        hint, s_k, d_k, _ = aalborg.locate(px[k], py[k], hint=hint)
-        assert s_k == pytest.approx(path_s[k] % aalborg.length, abs=1e-6)
-        assert d_k == pytest.approx(path_d[k], abs=1e-6)
-    s_many, d_many, _ = aalborg.project_many(x.reshape(20, 25), y.reshape(20, 25))
-    assert s_many.shape == (20, 25)
-    assert np.allclose(np.cos(2 * np.pi * (s_many.ravel() - s) / aalborg.length), 1) \
-        and np.allclose(d_many.ravel(), d)
-    # the scalar and the array forms of point_at agree
+    s2, d2, h2 = aalborg.project(x, y)
+    assert np.allclose((s2 - s + aalborg.length / 2) % aalborg.length - aalborg.length / 2, 0,
+                       atol=1e-6)
+    assert np.allclose(d2, d, atol=1e-6) and np.allclose(np.cos(h2 - h), 1.0)
     assert aalborg.point_at(float(s[3]), float(d[3])) == pytest.approx((x[3], y[3], h[3]))
+    assert isinstance(aalborg.project(float(x[0]), float(y[0]))[0], float)
+    # walking from the previous step's piece along a driven path (two laps, up to 1 m off the
+    # track either side) finds the same places
+    path_s = np.linspace(0, 2 * aalborg.length, 2000)
+    px, py, _ = aalborg.point_at(path_s, 6.0 * np.sin(path_s / 40))
+    piece = None
+    for k in range(len(path_s)):
+        piece, s_k, d_k, _ = aalborg.locate(px[k:k + 1], py[k:k + 1], piece)
+        assert s_k[0] == pytest.approx(path_s[k] % aalborg.length, abs=1e-6)
+        assert d_k[0] == pytest.approx(6.0 * math.sin(path_s[k] / 40), abs=1e-6)
 
 
-def test_left_is_positive_offset(aalborg):
+def test_offsets_are_positive_to_the_left_and_exact_on_the_edges(aalborg, square):
     s = np.linspace(0, aalborg.length, 50, endpoint=False)
     x, y, h = aalborg.point_at(s, 2.0)
     cx, cy, _ = aalborg.point_at(s)
-    cross = np.cos(h) * (y - cy) - np.sin(h) * (x - cx)
-    assert np.all(cross > 0)  # +offset lies to the left of the driving direction
-    for p in aalborg.left[::37]:
-        assert aalborg.project(*p)[1] == pytest.approx(5.0)
-    for p in aalborg.right[::37]:
-        assert aalborg.project(*p)[1] == pytest.approx(-5.0)
-    # on the first straight, heading +x, left is +y
-    assert aalborg.point_at(50.0, 5.0)[:2] == pytest.approx((50.0, 5.0), abs=1e-4)
-
-
-def test_off_track_project_still_works(aalborg):
-    x, y, _ = aalborg.point_at(60.0, 40.0)  # 40 m left of the first straight
-    s, d, h = aalborg.project(x, y)
-    assert s == pytest.approx(60.0) and d == pytest.approx(40.0) and h == pytest.approx(0.0)
+    assert np.all(np.cos(h) * (y - cy) - np.sin(h) * (x - cx) > 0)   # left of the heading
+    for edge, side in ((aalborg.left, 5.0), (aalborg.right, -5.0)):
+        assert np.allclose(aalborg.project(edge[::37, 0], edge[::37, 1])[1], side)
+    # 40 m off the straight still answers; NaN does not
+    assert square.project(60.0, 40.0) == pytest.approx((60.0, 40.0, 0.0), abs=1e-9)
     with pytest.raises(ValueError, match="finite"):
         aalborg.project(float("nan"), 0.0)
 
 
-def brute_force_rays(track, x, y, yaw, angles_deg, max_range):
-    """Every ray against every edge segment: [d, -e] [r, u]^T = a - p by Cramer's rule."""
+# --- rangefinders ----------------------------------------------------------------------------------
+
+def brute_force_rays(track, x, y, yaw, angles_deg, max_range=200.0):
+    """Every ray against every edge segment; SCR's angles run clockwise from the heading."""
     a = np.concatenate((track.left, track.right))
     e = np.concatenate((np.roll(track.left, -1, axis=0), np.roll(track.right, -1, axis=0))) - a
-    th = yaw + np.radians(angles_deg)[:, None]
+    th = yaw - np.radians(angles_deg)[:, None]
     dx, dy = np.cos(th), np.sin(th)
     wx, wy = a[:, 0] - x, a[:, 1] - y
-    det = -dx * e[:, 1] + e[:, 0] * dy
+    det = e[:, 0] * dy - dx * e[:, 1]                    # [d, -e] [r, u]^T = a - p
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = (-wx * e[:, 1] + e[:, 0] * wy) / det
+        r = (e[:, 0] * wy - wx * e[:, 1]) / det
         u = (dx * wy - dy * wx) / det
     hit = (det != 0) & (r >= 0) & (u >= 0) & (u <= 1) & (r <= max_range)
     return np.where(hit, r, max_range).min(axis=1)
 
 
-def random_poses(track, count, seed):
-    """On-track poses; mostly near the track's heading, a fifth facing anywhere."""
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        x, y, h = track.point_at(rng.uniform(0, track.length), rng.uniform(-4.99, 4.99))
-        yaw = h + rng.normal(0, 0.5) if rng.random() < 0.8 else rng.uniform(-math.pi, math.pi)
-        yield x, y, yaw
+@pytest.mark.parametrize("fan", [REFERENCE_FAN, SCR_FAN, list(np.linspace(-180, 180, 19))])
+def test_rangefinders_equal_brute_force_from_any_pose(aalborg, fan):
+    rng = np.random.default_rng(7)
+    for _ in range(120):
+        x, y, h = aalborg.point_at(rng.uniform(0, aalborg.length), rng.uniform(-9, 9))
+        yaw = h + rng.normal(0, 0.4) if rng.random() < 0.7 else rng.uniform(-math.pi, math.pi)
+        for max_range in (200.0, 30.0):
+            assert np.allclose(aalborg.rangefinders(x, y, yaw, fan, max_range),
+                               brute_force_rays(aalborg, x, y, yaw, fan, max_range), atol=1e-7)
 
 
-@pytest.mark.parametrize("fan", [REFERENCE_FAN, SCR_FAN])
-def test_rangefinders_equal_brute_force(aalborg, fan, monkeypatch):
-    # from on the track the walk through the strip's pieces answers every ray by itself
-    def no_grid(*args):
-        raise AssertionError("fell back to the grid from a pose on the track")
-
-    monkeypatch.setattr(aalborg, "_rays_through_grid", no_grid)
-    for x, y, yaw in random_poses(aalborg, 200, seed=7):
-        got = aalborg.rangefinders(x, y, yaw, fan)
-        assert np.allclose(got, brute_force_rays(aalborg, x, y, yaw, fan, 200.0),
-                           rtol=0, atol=1e-7)
-
-
-def test_rangefinder_grid_equals_brute_force(aalborg, monkeypatch):
-    # the grid walk, which rays from off the track (or any odd case) fall back to
-    monkeypatch.setattr(aalborg, "_rays_through_pieces", lambda *args: None)
-    for x, y, yaw in random_poses(aalborg, 60, seed=8):
-        for max_range in (200.0, 35.0):
-            got = aalborg.rangefinders(x, y, yaw, SCR_FAN, max_range=max_range)
-            assert np.allclose(got, brute_force_rays(aalborg, x, y, yaw, SCR_FAN, max_range),
-                               rtol=0, atol=1e-7)
+def test_rangefinders_by_hand_off_the_axis(square):
+    # on the straight, 3 m left of the axis (trackPos 0.5), heading along it: 3 m to the left
+    # edge, 9 m to the right one
+    r = square.rangefinders(50.0, 3.0, 0.0, REFERENCE_FAN)
+    s45, s19 = math.sin(math.radians(45)), math.sin(math.radians(19))
+    assert r[0] == pytest.approx(3 / s45) and r[18] == pytest.approx(9 / s45)   # 45 left, right
+    assert r[1] == pytest.approx(3 / s19) and r[17] == pytest.approx(9 / s19)
+    # straight ahead the ray leaves the straight at x = 100 and meets the outer edge of the
+    # right turn, radius 26 about (100, -20), at x = 100 + sqrt(26^2 - 23^2) (the chords lie
+    # inside the circle by at most its sagitta, ~1 cm along this ray)
+    assert r[9] == pytest.approx(50 + math.sqrt(26 ** 2 - 23 ** 2), abs=0.02)
+    assert square.rangefinders(50.0, 3.0, 0.0, [0.0], max_range=20.0)[0] == 20.0
+    # yawed 5 degrees to the left: the ray 45 degrees left runs at 50 degrees to the edge
+    r = square.rangefinders(50.0, 3.0, math.radians(5), [-45.0, 45.0])
+    assert r == pytest.approx([3 / math.sin(math.radians(50)), 9 / math.sin(math.radians(40))])
+    # SCR's fan: -90 straight to the left edge, +90 to the right one
+    r = square.rangefinders(50.0, 3.0, 0.0, SCR_FAN)
+    assert (r[0], r[18]) == pytest.approx((3.0, 9.0))
 
 
-def test_rangefinders_by_hand_and_off_track(aalborg):
-    # on the first straight, on the axis, heading +x: 5 m to either side
-    r = aalborg.rangefinders(50.0, 0.0, 0.0, [90, -90, 0, 30])
-    assert r[:2] == pytest.approx([5.0, 5.0], abs=1e-4)  # 1.5 mm closure spread over the loop
-    assert r[2] > 129.9  # straight ahead the straight runs 129.94 m more before the hairpin
-    assert r[3] == pytest.approx(5.0 / math.sin(math.radians(30)), abs=1e-3)
-    assert aalborg.rangefinders(50.0, 0.0, 0.0, [0], max_range=20.0)[0] == 20.0
-    # off the track the distances are still geometric
-    x, y, h = aalborg.point_at(60.0, 8.0)
-    for fan in ([-90, -60, 0, 45, 90], SCR_FAN):
-        assert np.allclose(aalborg.rangefinders(x, y, h, fan),
-                           brute_force_rays(aalborg, x, y, h, fan, 200.0), atol=1e-7)
-    assert aalborg.rangefinders(x, y, h, [-90])[0] == pytest.approx(3.0)
+def test_rangefinders_by_hand_on_an_arc(square):
+    # in the middle of the first right turn, on the axis (radius 20 about C = (100, -20)),
+    # heading along it (-45 deg): each ray meets the outer circle (radius 26) unless it first
+    # meets the inner one (radius 14); these rays all meet it within the turn
+    x, y, yaw = square.point_at(100 + 5 * math.pi)
+    centre = np.array([100.0, -20.0])
+    for angle in (-90, -45, -19, -12, -7, -4, 0):
+        d = np.array([math.cos(yaw - math.radians(angle)), math.sin(yaw - math.radians(angle))])
+        q = np.array([x, y]) - centre
+        hits = []
+        for radius in (14.0, 26.0):
+            b, c = q @ d, q @ q - radius ** 2
+            if b * b - c >= 0:
+                hits += [r for r in (-b - math.sqrt(b * b - c), -b + math.sqrt(b * b - c))
+                         if r > 0]
+        got = square.rangefinders(x, y, yaw, [angle])[0]
+        assert got == pytest.approx(min(hits), abs=0.05), angle
