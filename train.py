@@ -215,7 +215,7 @@ def evaluate(cfg, track, agent, run_dir, label, race=True):
     for k, drive in rec.items():
         save(run_dir / f"eval_{k}.npz", drive)
         m = summary[k]
-        text += (f"  {k}: {m['laps']} laps {[round(t, 1) for t in m['lap_times_s']]} s, "
+        text += (f"  {k}: {m['laps']} laps {[round(float(t), 1) for t in m['lap_times_s']]} s, "
                  f"{m['distance_m']:.0f} m, {m['mean_speed_kmh']:.1f} km/h, var dist from "
                  f"centre {m['var_dist_from_center_m2']:.2f} m^2, ended {m['end_reason']}\n")
     if race:

@@ -1,4 +1,4 @@
-"""Speed of ddpg.py (issue 3 §3): environment steps per second with one update per step,
+"""Speed of ddpg.py: environment steps per second with one update per step,
 against Stable-Baselines3's DDPG on the same task, sizes and batch, in one run; then where an
 update's time goes.
 

@@ -51,7 +51,7 @@ def main(argv=None):
         p.error("--steps, --updates and --repeats must be positive")
 
     train, compete = TorcsEnv(), TorcsEnv(mode="compete")
-    agent = DDPG(29, train.action_space, seed=0)
+    agent = DDPG(29, train.action_space, seed=0, num_threads=1)  # train.py's threads
     obs, _ = train.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(1000):                      # a buffer of real transitions to sample from

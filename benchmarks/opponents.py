@@ -1,4 +1,4 @@
-"""Compete mode's scripted opponents (paper §4.2; issue 2 §5): each skill level's lap time.
+"""Compete mode's scripted opponents (paper §4.2): each skill level's lap time.
 
 Each skill level drives alone on the track (one opponent, from pole) for 3 laps; the second
 lap is the flying lap reported. Our car, in the other column behind it, pulls off to the left

@@ -2,7 +2,7 @@
 
     python benchmarks/train_seeds.py --seeds 0 1 2          # trains what is missing, tabulates
     python benchmarks/train_seeds.py --report --races 10    # tabulates only, and 10 races a seed
-    python benchmarks/train_seeds.py --report --tracks      # the shipped actor on unseen tracks
+    python benchmarks/train_seeds.py --report --tracks      # each seed's actor on unseen tracks
 
 Each seed's run is the default `python train.py --seed K` in RUNS/seed<K>/ (log: seed<K>.log).
 A seed whose folder holds summary.json has finished and is skipped; one with a checkpoint is
@@ -13,7 +13,8 @@ the run's minutes (its training loop), the best greedy lap and mean speed of the
 evaluation, and its race from 5th: position after each lap, final position, overtakes (held
 3 s), places gained, collisions. --races N races each seed's best actor from 5th on N more
 grids (train.py --eval seeds 1000.., whose race seeds no training run uses); --tracks drives
-the shipped actor greedily on every road track in ../shared/torcs-tracks but Aalborg. The
+each seed's best actor (and --actor's) greedily on every road track in ../shared/torcs-tracks
+but Aalborg. The
 long tables, with the paper's claims measured per seed (plot.claims), go to results/seeds.md;
 the short one is printed.
 """
@@ -115,24 +116,20 @@ def races_row(seed, run_dir, n):
             "collisions": [x["collisions"] for x in r]}
 
 
-def track_rows(actor, runs_dir):
-    """The actor, greedy and alone, on every road track here but Aalborg: 2 laps at most."""
+def track_rows(actors, runs_dir):
+    """Each actor, greedy and alone, on every road track here but Aalborg: 2 laps at most; per
+    actor, laps completed and the distance driven before the drive ended (and why)."""
     rows = []
     for xml in sorted(p for p in TRACKS.glob("*.xml") if p.stem != "aalborg" and
                       not p.stem.startswith("car")):
-        out = runs_dir / f"track-{xml.stem}"
-        try:
-            length = train.load_track(str(xml)).length
+        row = {"track": xml.stem, "length m": f"{train.load_track(str(xml)).length:.0f}"}
+        for name, actor in actors.items():
+            out = runs_dir / f"track-{xml.stem}-{name}"
             quietly(["--eval", str(actor), "--track", str(xml), "--eval-max-steps", "5000",
                      "--run-dir", str(out)])
-        except SystemExit as e:            # a track this simulator cannot read, or the actor
-            rows.append({"track": xml.stem, "length m": "-", "laps": "-", "distance m": "-",
-                         "best lap s": "-", "ended": f"not driven: {e}"})
-            continue
-        a = json.loads((out / "summary.json").read_text())["alone"]
-        rows.append({"track": xml.stem, "length m": f"{length:.0f}", "laps": a["laps"],
-                     "distance m": f"{a['distance_m']:.0f}", "best lap s": seconds(a["best_lap_s"]),
-                     "ended": a["end_reason"]})
+            a = json.loads((out / "summary.json").read_text())["alone"]
+            row[name] = f"{a['laps']} laps, {a['distance_m']:.0f} m, {a['end_reason']}"
+        rows.append(row)
     return rows
 
 
@@ -145,9 +142,8 @@ def main(argv=None):
     p.add_argument("--parallel", type=int, default=1, help="trainings at once (1: honest minutes)")
     p.add_argument("--threads", type=int, default=0, help="train.py --threads of each training")
     p.add_argument("--races", type=int, default=0, metavar="N", help="N more races per seed")
-    p.add_argument("--tracks", action="store_true", help="the shipped actor on the other tracks")
-    p.add_argument("--actor", type=Path, default=ROOT / "results" / "actor_aalborg.pt",
-                   help="the shipped actor, for --tracks (default results/actor_aalborg.pt)")
+    p.add_argument("--tracks", action="store_true", help="the actors on the other tracks")
+    p.add_argument("--actor", type=Path, help="--tracks drives this actor too")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "seeds.md", help="long tables")
     a = p.parse_args(argv)
     if a.parallel < 1 or a.races < 0 or a.threads < 0:
@@ -179,8 +175,10 @@ def main(argv=None):
                  f"{RACE_SEEDS}-{RACE_SEEDS + a.races - 1}, 3 laps, train.PAPER_FIELD)\n",
                  markdown([races_row(s, d, a.races) for s, d in runs.items()])]
     if a.tracks:
-        text += [f"\n## {a.actor.name}, greedy and alone, on unseen tracks (2 laps at most)\n",
-                 markdown(track_rows(a.actor, a.runs_dir.resolve()))]
+        actors = {f"seed {s} best": d / "actor_best.pt" for s, d in runs.items()}
+        actors.update({a.actor.name: a.actor} if a.actor else {})
+        text += ["\n## The actors, greedy and alone from the line, on tracks they never saw "
+                 "(2 laps at most)\n", markdown(track_rows(actors, a.runs_dir.resolve()))]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     train.save(a.out, "".join(text))
     print(short + f"\n(long tables: {a.out})")

@@ -317,6 +317,12 @@ def test_every_update_starts_from_fresh_gradients_and_adam_keeps_its_moments():
     torch.testing.assert_close(flat(agent.critic), w1 - step, atol=1e-7, rtol=0)
 
 
+def test_update_takes_a_batch_of_float64_arrays_too():
+    a, b = tiny_agent(), tiny_agent()
+    batch = random_batch(a)
+    assert a.update(batch) == b.update(Batch(*(x.astype(np.float64) for x in batch)))
+
+
 def test_optimisers_are_adam_over_each_networks_own_parameters():
     agent = tiny_agent(actor_lr=2e-4, critic_lr=3e-3)
     for optim, net, lr in ((agent.actor_optim, agent.actor, 2e-4),
@@ -474,7 +480,7 @@ def test_buffer_wraps_around_and_keeps_rows_whole():
 
 def test_buffer_samples_only_rows_written_uniformly_with_replacement():
     buf = ReplayBuffer(2, 1, capacity=10, seed=0)
-    with pytest.raises(ValueError, match="empty"):
+    with pytest.raises(ValueError, match="ReplayBuffer.sample: the buffer is empty"):
         buf.sample(4)
     fill(buf, 3)
     b = buf.sample(3000)  # more than it holds: with replacement
@@ -557,6 +563,17 @@ def test_save_actor_is_small_and_acts_the_same(tmp_path):
         np.testing.assert_array_equal(back.act(o), agent.act(o))
 
 
+def test_a_float64_action_space_survives_the_round_trip(tmp_path):
+    space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
+    agent = tiny_agent(space)
+    agent.save(tmp_path / "ck.pt")
+    agent.save_actor(tmp_path / "actor.pt")
+    obs = np.array([0.1, 0.2, 0.3])
+    for back in (DDPG.load(tmp_path / "ck.pt"), DDPG.load_actor(tmp_path / "actor.pt")):
+        assert back.action_space == space and back.act(obs).dtype == np.float64
+        np.testing.assert_array_equal(back.act(obs), agent.act(obs))
+
+
 def test_corrupt_missing_or_mismatched_files_give_clear_errors(tmp_path):
     agent = tiny_agent()
     good, actor_only = tmp_path / "good.pt", tmp_path / "actor.pt"
@@ -585,6 +602,10 @@ def test_corrupt_missing_or_mismatched_files_give_clear_errors(tmp_path):
         torch.save({**state, key: value}, wrong)
         with pytest.raises(ValueError, match=re.escape(str(wrong))):
             DDPG.load(wrong)
+    pickled = tmp_path / "pickled.pt"  # weights_only: a pickled object is refused, not run
+    torch.save({**state, "extra": __import__("fractions").Fraction(1, 3)}, pickled)
+    with pytest.raises(ValueError, match="pickled.pt"):
+        DDPG.load(pickled)
     torch.save([1, 2, 3], tmp_path / "list.pt")
     with pytest.raises(ValueError, match="found 'list'"):
         DDPG.load(tmp_path / "list.pt")
