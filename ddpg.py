@@ -10,6 +10,7 @@
 """
 import copy
 import os
+import pickle
 from dataclasses import asdict, dataclass, replace
 from typing import NamedTuple, Optional, Tuple
 
@@ -295,5 +296,6 @@ class DDPG:
                 for k in Batch._fields:
                     getattr(b, k)[:b.size] = saved[k].numpy()
         except Exception as e:  # truncated, corrupt, of another kind or for another agent
-            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
+            why = "not tensors torch.save wrote" if isinstance(e, pickle.UnpicklingError) else e
+            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {why}") from e
         return agent

@@ -462,6 +462,13 @@ class CarState:
                 self.y + CG_TO_REAR * math.sin(self.yaw), self.yaw)
 
 
+def automatic_gear(gear, u):
+    """The gear the box picks at speed u (m/s) along the heading, from ``gear`` (1-6)."""
+    if u > UPSHIFT_MS[gear]:
+        return gear + 1
+    return gear - 1 if u < DOWNSHIFT_MS[gear] else gear
+
+
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
     """Advance ``car`` by one physics substep of dt s: steer in [-1, 1] (+1 full left lock),
     accel and brake in [0, 1], grip multiplies the tyres' mu (1 on tarmac), rolling is the
@@ -482,10 +489,7 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt
     vx, vy = car.vx * drag, car.vy * drag
     u = vx * math.cos(car.yaw) + vy * math.sin(car.yaw)          # speed along the heading
-    if u > UPSHIFT_MS[car.gear]:
-        car.gear += 1
-    elif u < DOWNSHIFT_MS[car.gear]:
-        car.gear -= 1
+    car.gear = automatic_gear(car.gear, u)
     ratio = GEAR_RATIO[car.gear] * FINAL_DRIVE
     rpm_floor = IDLE_RPM + (accel * (LAUNCH_RPM - IDLE_RPM) if car.gear == 1 else 0.0)
     rpm = (u + WHEELSPIN_S * car.wheelspin) * ratio * RAD_S_TO_RPM / WHEEL_RADIUS_REAR
@@ -1208,7 +1212,7 @@ class TorcsEnv(gym.Env):
         for k in np.flatnonzero(self._race >= line).tolist():
             t_cross = self._time - self.control_dt * (self._race[k] - line[k]) / ds[k]
             if self._next_line[k] >= 1:
-                self._lap_times[k].append(t_cross - self._lap_start[k])
+                self._lap_times[k].append(float(t_cross - self._lap_start[k]))
             self._lap_start[k] = t_cross
             self._next_line[k] += 1
 

@@ -303,9 +303,11 @@ def train(cfg, run_dir, track, resume=False):
         signal.signal(signal.SIGINT, old_handler)
     if not stop:
         best = checked(DDPG.load_actor, run_dir / "actor_best.pt", "--resume")
-        return evaluate(cfg, track, best, run_dir, "best actor")
-    print(f"checkpoint saved after episode {state['episode']}; continue with: python train.py "
-          f"--resume {run_dir}")
+        try:
+            return evaluate(cfg, track, best, run_dir, "best actor")
+        except KeyboardInterrupt:       # the training is saved: only the evaluation is lost
+            raise SystemExit(f"stopped; python train.py --resume {run_dir} evaluates again")
+    print(f"stopped after episode {state['episode']}; continue with: python train.py --resume {run_dir}")
 
 # -------- Command line ---------------------------------------------------------------------------
 def parse_args(argv):

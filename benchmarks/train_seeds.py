@@ -12,11 +12,10 @@ Per seed: the first training episode that completed a lap and the wall-clock min
 the run's minutes (its training loop), the best greedy lap and mean speed of the final
 evaluation, and its race from 5th: position after each lap, final position, overtakes (held
 3 s), places gained, collisions. --races N races each seed's best actor from 5th on N more
-grids (train.py --eval seeds 1000.., whose race seeds no training run uses); --tracks drives
-each seed's best actor (and --actor's) greedily on every road track in ../shared/torcs-tracks
-but Aalborg. The
-long tables, with the paper's claims measured per seed (plot.claims), go to results/seeds.md;
-the short one is printed.
+grids (train.py --eval seeds 1000.., whose race seeds no training run uses; --opponents
+another field); --tracks drives each seed's best actor (and --actor's) greedily on every road
+track in ../shared/torcs-tracks but Aalborg. The long tables, with the paper's claims
+measured per seed (plot.claims), go to results/seeds.md; the short one is printed.
 """
 import argparse
 import contextlib
@@ -100,11 +99,13 @@ def claims_row(seed, run_dir):
             f"{c['overtakes_after_corner']} / {c['overtakes_elsewhere']}"}
 
 
-def races_row(seed, run_dir, n):
-    """n races of the seed's best actor from 5th, on grids seeded RACE_SEEDS.. (never trained)."""
-    out = run_dir.parent / f"races-seed{seed}"
+def races_row(seed, run_dir, n, opponents=None):
+    """n races of the seed's best actor from 5th, on grids seeded RACE_SEEDS.. (never trained),
+    against train.py's field or ``opponents`` (as train.py --opponents)."""
+    out = run_dir.parent / (f"races-seed{seed}" + (f"-{opponents}" if opponents else ""))
+    field = ["--opponents", opponents] if opponents else []
     quietly(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete", "--seed",
-             str(RACE_SEEDS), "--eval-episodes", str(n), "--run-dir", str(out)])
+             str(RACE_SEEDS), "--eval-episodes", str(n), "--run-dir", str(out), *field])
     folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
     r = [json.loads((d / "summary.json").read_text())["race"] for d in folders]
     finals = [x["final_position"] for x in r]
@@ -142,6 +143,7 @@ def main(argv=None):
     p.add_argument("--parallel", type=int, default=1, help="trainings at once (1: honest minutes)")
     p.add_argument("--threads", type=int, default=0, help="train.py --threads of each training")
     p.add_argument("--races", type=int, default=0, metavar="N", help="N more races per seed")
+    p.add_argument("--opponents", help="--races' field, as train.py --opponents (default: its)")
     p.add_argument("--tracks", action="store_true", help="the actors on the other tracks")
     p.add_argument("--actor", type=Path, help="--tracks drives this actor too")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "seeds.md", help="long tables")
@@ -171,9 +173,10 @@ def main(argv=None):
             "\n## §4.2's claims, measured on each final evaluation (plot.claims)\n",
             markdown([claims_row(s, d) for s, d in runs.items()])]
     if a.races:
+        field = a.opponents or "train.PAPER_FIELD"
         text += [f"\n## {a.races} races from 5th per seed's best actor (grids seeded "
-                 f"{RACE_SEEDS}-{RACE_SEEDS + a.races - 1}, 3 laps, train.PAPER_FIELD)\n",
-                 markdown([races_row(s, d, a.races) for s, d in runs.items()])]
+                 f"{RACE_SEEDS}-{RACE_SEEDS + a.races - 1}, 3 laps, {field})\n",
+                 markdown([races_row(s, d, a.races, a.opponents) for s, d in runs.items()])]
     if a.tracks:
         actors = {f"seed {s} best": d / "actor_best.pt" for s, d in runs.items()}
         actors.update({a.actor.name: a.actor} if a.actor else {})

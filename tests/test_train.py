@@ -261,6 +261,18 @@ def test_a_second_ctrl_c_stops_at_once(tmp_path, monkeypatch):
     assert len(rows_of(tmp_path / "stopped" / "episodes.csv")) == 1
 
 
+def test_ctrl_c_in_the_final_evaluation_says_how_to_evaluate_again(tmp_path, monkeypatch):
+    def pressed(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(train, "evaluate", pressed)
+    with pytest.raises(SystemExit, match=r"--resume .*stopped evaluates again"):
+        tiny_run(tmp_path, "stopped")
+    assert (tmp_path / "stopped" / "checkpoint.pt").is_file()
+    monkeypatch.undo()
+    train.main(["--resume", str(tmp_path / "stopped")])     # trained: it only evaluates
+    assert (tmp_path / "stopped" / "summary.json").is_file()
+
+
 # ---- what users get wrong: clear errors ------------------------------------------------------
 
 def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):

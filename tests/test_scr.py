@@ -1,0 +1,273 @@
+"""scr.py (§3.3, §4.1): SCR's messages, our server and our client, over real UDP on localhost.
+
+Every wait is a generous blocking timeout, so a loaded machine slows these tests, never fails
+them; the one short timeout is the server's, where no answer is ever sent."""
+import math
+import socket
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scr
+import torcs_env as E
+from ddpg import DDPG
+
+ACTOR = Path(__file__).resolve().parents[1] / "results" / "actor_aalborg.pt"
+LONG = 60.0   # s: a wait that only a dead peer reaches
+# scr_server.cpp's order of the groups, written out here, not taken from scr.py
+ORDER = ["angle", "curLapTime", "damage", "distFromStart", "totalDistFromStart", "distRaced",
+         "fuel", "gear", "lastLapTime", "opponents", "racePos", "rpm", "speedX", "speedY",
+         "speedZ", "track", "trackPos", "wheelSpinVel", "z", "focus"]
+INIT = b"SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -.5 0 .5 1 1.7 2.5 4 7 12 19 45)"
+
+# A message as TORCS writes it (C++ ostream, 6 significant digits), trailing NUL included.
+SAMPLE = ("(angle 1.14492e-06)(curLapTime -0.982)(damage 0)(distFromStart 2580.62)"
+          "(totalDistFromStart -7.37695)(distRaced 0)(fuel 94)(gear 0)(lastLapTime 0)"
+          "(opponents" + " 200" * 35 + " 8.8184)(racePos 5)(rpm 942.478)(speedX -0)"
+          "(speedY 0.00231934)(speedZ -0.0123)(track 7.07107 15.3 24.3 40.5 70.1 111 155 200 "
+          "200 200 200 200 150 100 60.2 35.4 21.9 14.3 6.5)(trackPos -0.333338)"
+          "(wheelSpinVel 0 0 0 0)(z 0.345182)(focus -1 -1 -1 -1 -1)\0")
+
+
+# ---- The messages -------------------------------------------------------------------------------
+def test_parser_reads_torcs_sample():
+    g = scr.parse_groups(SAMPLE)
+    assert list(g) == ORDER
+    assert g["angle"] == [1.14492e-06]
+    assert g["speedX"] == [0.0] and math.copysign(1.0, g["speedX"][0]) < 0     # '-0'
+    assert len(g["opponents"]) == 36 and g["opponents"][-1] == 8.8184
+    assert len(g["track"]) == 19 and g["track"][0] == 7.07107 and g["track"][-1] == 6.5
+    assert g["gear"] == [0.0] and g["racePos"] == [5.0]
+
+
+def test_observation_scales_as_the_reference():
+    obs = scr.observation(scr.parse_groups(SAMPLE))
+    assert obs.shape == (29,) and obs.dtype == np.float32
+    assert obs[0] == pytest.approx(1.14492e-06 / math.pi)
+    assert obs[1] == pytest.approx(7.07107 / 200) and obs[19] == pytest.approx(6.5 / 200)
+    assert obs[20] == pytest.approx(-0.333338)
+    assert obs[22] == pytest.approx(0.00231934 / 300) and obs[23] == pytest.approx(-0.0123 / 300)
+    # SCR's rpm is 10 x the engine's rad/s: 942.478 is 94.2478 rad/s, i.e. 900 rpm
+    assert obs[28] == pytest.approx(900.0 / 10000, rel=1e-5)
+
+
+def test_writer_writes_as_cpp_ostream():
+    text = scr.format_groups({"a": 1.14492e-06, "b": -0.0, "c": 200.0, "d": 0.1, "e": [1, 2.5],
+                              "f": 123456789.0, "gear": 3}, integers=("gear",))
+    assert text == "(a 1.14492e-06)(b -0)(c 200)(d 0.1)(e 1 2.5)(f 1.23457e+08)(gear 3)"
+    assert scr.parse_groups(text + "\0")["f"] == [1.23457e+08]
+
+
+@pytest.mark.parametrize("bad", ["", "\0", "hello", "(accel 1)(brake", "(accel x)",
+                                 "(accel 1) junk (brake 0)", "accel 1)", "(accel (1))",
+                                 "()", "(accel 1)()"])
+def test_malformed_messages_are_refused(bad):
+    with pytest.raises(scr.ScrMessageError):
+        scr.parse_groups(bad)
+
+
+def test_action_as_carcontrol_reads_it():
+    a = scr.parse_action("(accel 0.200)(brake 0.000)(gear 2.000)(steer -0.5)(clutch 0.1)"
+                         "(focus -90 -45 0 45 90)(meta 0.000)")
+    assert a == {"accel": 0.2, "brake": 0.0, "gear": 2, "steer": -0.5, "clutch": 0.1,
+                 "focus": -90, "meta": 0}
+    assert scr.parse_action("(steer 0.3)") == {"accel": 0.0, "brake": 0.0, "gear": 1,
+                                               "steer": 0.3, "clutch": 0.0, "focus": 0, "meta": 0}
+    assert scr.parse_action("(focus 100)(meta 1)")["focus"] == scr.NO_FOCUS
+    assert scr.parse_action("(focus 100)(meta 1)")["meta"] == 1
+    for bad in ("(accel nan)", "(steer inf)", "(brake)"):
+        with pytest.raises(scr.ScrMessageError, match="finite"):
+            scr.parse_action(bad)
+    written = scr.format_action(-0.25, 1.0, 0.0, 3, 0.5)
+    assert written == "(accel 1)(brake 0)(gear 3)(steer -0.25)(clutch 0.5)(focus 360)(meta 0)"
+
+
+def test_identification():
+    assert scr.parse_identification(INIT.decode()) == E.REFERENCE_ANGLES
+    fan = scr.parse_identification("SCR-VIS(init " + " ".join(["5"] * 19) + ")")
+    assert fan == (5.0,) * 19
+    assert scr.parse_identification("SCR(init 1 2 3)") == E.SCR_ANGLES     # unreadable: default
+    assert scr.parse_identification("SCRxyz") == E.SCR_ANGLES
+    assert scr.parse_identification("(accel 1)") is None
+
+
+def test_client_gear_and_clutch():
+    groups = lambda kmh, gear: {"speedX": [kmh], "gear": [gear]}   # noqa: E731
+    assert scr.gear_and_clutch(groups(0.0, 0)) == (1, 0.5)         # TORCS starts in neutral
+    assert scr.gear_and_clutch(groups(55.0, 1))[0] == 2            # the box's 50 km/h upshift
+    assert scr.gear_and_clutch(groups(45.0, 2)) == (2, 0.0)        # no downshift above 40
+    assert scr.gear_and_clutch(groups(35.0, 2))[0] == 1
+    gear, clutch = scr.gear_and_clutch(groups(0.5 * scr.LAUNCH_MS * 3.6, 1))
+    assert gear == 1 and clutch == pytest.approx(0.25)
+    # first gear turns the engine at LAUNCH_RPM at LAUNCH_MS (SI: rad/s = v ratio / radius)
+    assert scr.LAUNCH_MS * 3.0 * 4.5 / 0.328 * 60 / (2 * math.pi) == pytest.approx(4000, rel=2e-3)
+
+
+# ---- The server ---------------------------------------------------------------------------------
+class Peer:
+    """A hand-driven SCR client: sends what the test says, returns what the server says."""
+
+    def __init__(self, port):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(LONG)
+        self.addr = ("127.0.0.1", port)
+
+    def send(self, data):
+        self.sock.sendto(data if isinstance(data, bytes) else data.encode(), self.addr)
+
+    def receive(self):
+        return self.sock.recvfrom(65536)[0].decode()
+
+    def sensors(self):
+        text = self.receive()
+        assert text.endswith("\0"), text[-20:]
+        return scr.parse_groups(text)
+
+
+@pytest.fixture
+def server():
+    """A server on a free port in a thread; its log lines in server.lines."""
+    servers = []
+
+    def start(**kwargs):
+        lines = []
+        s = scr.ScrServer(port=0, host="127.0.0.1", log=lines.append,
+                          **{"timeout_s": LONG, **kwargs})
+        s.lines, s.result = lines, []
+
+        def run():
+            try:
+                s.result.extend(s.serve(1))
+            except OSError:               # the test ended mid-race and closed the socket
+                pass
+        threading.Thread(target=run, daemon=True).start()
+        servers.append(s)
+        return s
+    yield start
+    for s in servers:
+        s.close()
+
+
+def test_server_observes_as_the_environment(server):
+    s = server(mode="compete", seed=4)
+    peer = Peer(s.port)
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    env = E.TorcsEnv(mode="compete")
+    obs, info = env.reset(seed=4)
+    actions = [(0.0, 1.0, 0.0)] * 15 + [(0.05, 0.5, 0.0)] * 5 + [(-0.05, 0.0, 0.25)] * 5
+    for steer, accel, brake in actions:
+        g = peer.sensors()
+        assert list(g) == ORDER
+        np.testing.assert_allclose(scr.observation(g), obs, rtol=2e-5, atol=1e-6)
+        assert g["gear"][0] == info["gear"] and g["racePos"][0] == info["racePos"]
+        np.testing.assert_allclose(g["opponents"], info["opponents"], rtol=1e-5)
+        assert g["rpm"][0] == pytest.approx(info["rpm"] * 2 * math.pi / 60 * 10, rel=1e-5)
+        assert g["distRaced"][0] == pytest.approx(info["distRaced"], abs=1e-3)
+        assert g["totalDistFromStart"][0] == pytest.approx(info["race_distances"][0], abs=1e-2)
+        peer.send(scr.format_action(steer, accel, brake, 1))
+        obs, _, _, _, info = env.step([steer, accel, brake])
+    assert abs(info["trackPos"]) > 0.05 and abs(info["angle"]) > 0.01   # a pose off the axis
+
+
+def test_server_focus_restart_and_shutdown(server):
+    s = server()
+    peer = Peer(s.port)
+    peer.send(b"SCR-VIS(init)")                         # no angles: SCR's default fan
+    assert peer.receive() == "***identified***\0"
+    g = peer.sensors()
+    # SCR's default fan on the start straight's axis, 5 m from each edge: track[0] looks 90
+    # degrees left, track[18] 90 right; the first focus (request 0 until told) looks ahead
+    assert g["track"][0] == pytest.approx(5.0, abs=1e-3)
+    assert g["track"][18] == pytest.approx(5.0, abs=1e-3)
+    assert min(g["focus"]) > 50.0
+    for _ in range(4):                                  # one focus reading a second
+        peer.send("(accel 0)(focus -90)")
+        assert peer.sensors()["focus"] == [-1.0] * 5
+    peer.send("(accel 0)(focus -90)")
+    assert peer.sensors()["focus"][2] == pytest.approx(5.0, abs=1e-3)   # 90 degrees left
+    peer.send("(meta 1)")
+    assert peer.receive() == "***restart***\0"
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    assert peer.sensors()["curLapTime"] == [0.0]                  # a new race
+    for _ in range(60):                                           # full left: off the track
+        peer.send("(accel 1)(steer 1)")
+        text = peer.receive()
+        if text == "***shutdown***\0":
+            break
+    assert text == "***shutdown***\0"
+    assert any("race over: off_track" in line for line in s.lines)
+
+
+def test_server_reuses_the_last_action_without_an_answer(server):
+    s = server(timeout_s=0.05)
+    peer = Peer(s.port)
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    peer.sensors()
+    peer.send("(accel 1)(brake 0)")
+    speeds = [peer.sensors()["speedX"][0] for _ in range(5)]   # never answered: it goes on
+    assert speeds[-1] > speeds[0] > 0.0                        # with the throttle held open
+    assert sum("no answer within 50 ms" in line for line in s.lines) == 1
+
+
+def test_server_ignores_a_malformed_answer(server):
+    s = server()
+    peer = Peer(s.port)
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    peer.sensors()
+    peer.send("(accel junk)")
+    peer.send("(accel 1)")
+    assert peer.sensors()["curLapTime"] == [pytest.approx(0.2)]
+    assert any("ignored a malformed answer" in line and "accel" in line for line in s.lines)
+
+
+def test_server_refuses_a_bad_track(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<params></params>")
+    with pytest.raises(ValueError):
+        scr.ScrServer(port=0, track=str(bad))
+
+
+# ---- The client ---------------------------------------------------------------------------------
+@pytest.mark.skipif(not ACTOR.exists(), reason="needs results/actor_aalborg.pt")
+def test_client_laps_our_server_as_the_environment(server):
+    s = server(laps=1)
+    agent = DDPG.load_actor(str(ACTOR))
+    lines = []
+    client = scr.ScrClient(agent, "127.0.0.1", s.port, silence_s=LONG, log=lines.append)
+    summary = client.drive()
+    client.close()
+    env = E.TorcsEnv(max_laps=1)
+    obs, _ = env.reset(seed=0)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, explore=False))
+        done = terminated or truncated
+    assert info["end_reason"] == "max_laps"
+    assert summary["end"] == "shutdown by the server" and len(summary["lap_times"]) == 1
+    assert summary["lap_times"][0] == pytest.approx(info["lap_times"][0], rel=0.02)
+    assert s.result[0]["lap_times"][0] == pytest.approx(summary["lap_times"][0], abs=1e-3)
+
+
+def test_client_reports_a_silent_server():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))                    # a port that never answers
+    agent = DDPG(29, E.TorcsEnv().action_space, hidden1=8, hidden2=8)
+    client = scr.ScrClient(agent, "127.0.0.1", sock.getsockname()[1], connect_s=1, log=print)
+    with pytest.raises(ConnectionError, match="no SCR server answered"):
+        client.drive()
+    client.close()
+    sock.close()
+
+
+def test_cli_refuses_bad_flags(capsys):
+    for argv in (["drive", "--actor", "x.pt", "--server-period", "0.03"],
+                 ["serve", "--laps", "0"], ["serve", "--mode", "race"]):
+        with pytest.raises(SystemExit):
+            scr.main(argv)
+    assert "--server-period must divide 0.2 s" in capsys.readouterr().err
