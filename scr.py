@@ -234,35 +234,47 @@ LAUNCH_MS = LAUNCH_RPM / (GEAR_RATIO[1] * FINAL_DRIVE * RAD_S_TO_RPM / WHEEL_RAD
 CLUTCH_AT_REST = 0.5
 
 
+def readings(groups, *names):
+    """The named sensors of a message, checked: SCR's count of finite values each."""
+    for name in names:
+        values = groups.get(name, ())
+        if len(values) != SENSOR_COUNTS[name] or not all(map(math.isfinite, values)):
+            raise ScrMessageError(f"sensor {name!r}: expected {SENSOR_COUNTS[name]} finite "
+                                  f"values, got {groups.get(name)!r:.60}")
+    return [groups[name] if SENSOR_COUNTS[name] > 1 else groups[name][0] for name in names]
+
+
 def observation(groups):
     """An SCR sensor message's groups -> the 29 values TorcsEnv observes (the same function)."""
-    for name in ("angle", "track", "trackPos", "speedX", "speedY", "speedZ", "wheelSpinVel",
-                 "rpm", "gear", "lastLapTime"):
-        if len(groups.get(name, ())) != SENSOR_COUNTS[name]:
-            raise ScrMessageError(f"sensor {name!r}: expected {SENSOR_COUNTS[name]} values, "
-                                  f"got {groups.get(name)!r:.60}")
-    one = {name: values[0] for name, values in groups.items()}
-    return torcs_env.scaled_observation(one["angle"], groups["track"], one["trackPos"],
-                                        one["speedX"], one["speedY"], one["speedZ"],
-                                        groups["wheelSpinVel"], one["rpm"] / SCR_RPM_PER_RPM)
+    angle, track, track_pos, vx, vy, vz, spin, rpm = readings(
+        groups, "angle", "track", "trackPos", "speedX", "speedY", "speedZ", "wheelSpinVel", "rpm")
+    return torcs_env.scaled_observation(angle, track, track_pos, vx, vy, vz, spin,
+                                        rpm / SCR_RPM_PER_RPM)
+
+
+def actor_driver(agent):
+    """A DDPG actor as a driver: a message's groups -> its greedy [steer, accel, brake]."""
+    return lambda groups: agent.act(observation(groups), explore=False).tolist()
 
 
 def gear_and_clutch(groups):
     """Gear as our car's automatic box would choose it; the clutch slipped from CLUTCH_AT_REST
     at rest to engaged at LAUNCH_MS in first gear, as our car's launch slips it."""
-    u = groups["speedX"][0] / MS_TO_KMH
-    gear = torcs_env.automatic_gear(max(1, min(int(groups["gear"][0]), 6)), u)
+    speed_kmh, gear = readings(groups, "speedX", "gear")
+    u = speed_kmh / MS_TO_KMH
+    gear = torcs_env.automatic_gear(max(1, min(int(gear), 6)), u)
     clutch = CLUTCH_AT_REST * max(0.0, 1.0 - u / LAUNCH_MS) if gear == 1 else 0.0
     return gear, clutch
 
 
 class ScrClient:
-    """A DDPG actor as an SCR driver. ``hold``: messages each action is held for (1 for a
-    server that calls its robot every 0.2 s, as the reference's build; 10 for stock TORCS)."""
+    """A driver (groups -> [steer, accel, brake]; ``actor_driver`` makes one of an actor) on
+    any SCR server. ``hold``: messages each action is held for (1 for a server that calls its
+    robot every 0.2 s, as the reference's build; 10 for stock TORCS, every 0.02 s)."""
 
-    def __init__(self, agent, host="localhost", port=3001, hold=1, connect_s=30.0,
+    def __init__(self, driver, host="localhost", port=3001, hold=1, connect_s=30.0,
                  silence_s=10.0, log=print):
-        self.agent, self.server, self.hold = agent, (host, port), hold
+        self.driver, self.server, self.hold = driver, (host, port), hold
         self.connect_s, self.silence_s, self.log = connect_s, silence_s, log
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
@@ -308,22 +320,19 @@ class ScrClient:
                 continue
             try:
                 groups = parse_groups(text)
-                obs = observation(groups)
+                if steps % self.hold == 0:
+                    steer, accel, brake = self.driver(groups)
+                    reply = format_action(steer, accel, brake, *gear_and_clutch(groups))
+                (lap_time,) = readings(groups, "lastLapTime")
             except ScrMessageError as e:
                 self.log(f"ignored an unreadable sensor message: {e}")
                 continue
-            if not np.all(np.isfinite(obs)):
-                self.log("ignored a sensor message with non-finite values")
-                continue
-            if steps % self.hold == 0:
-                steer, accel, brake = self.agent.act(obs, explore=False).tolist()
-                reply = format_action(steer, accel, brake, *gear_and_clutch(groups))
             self.sock.sendto(reply.encode("ascii"), self.server)
             steps += 1
-            if groups["lastLapTime"][0] > 0 and groups["lastLapTime"][0] != last_lap_time:
-                last_lap_time = groups["lastLapTime"][0]
-                lap_times.append(last_lap_time)
-                self.log(f"lap {len(lap_times)}: {last_lap_time:.2f} s")
+            if lap_time > 0 and lap_time != last_lap_time:
+                last_lap_time = lap_time
+                lap_times.append(lap_time)
+                self.log(f"lap {len(lap_times)}: {lap_time:.2f} s")
         self.log(f"session over: {end}; laps {lap_times}")
         return {"end": end, "lap_times": lap_times, "steps": steps}
 
@@ -377,7 +386,7 @@ def main(argv=None):
         agent = DDPG.load_actor(args.actor)
     except (OSError, ValueError) as e:
         sys.exit(f"scr.py drive: {e}")
-    client = ScrClient(agent, args.host, args.port, hold, args.connect_s)
+    client = ScrClient(actor_driver(agent), args.host, args.port, hold, args.connect_s)
     try:
         client.drive()
     except ConnectionError as e:

@@ -239,7 +239,8 @@ def test_client_laps_our_server_as_the_environment(server):
     s = server(laps=1)
     agent = DDPG.load_actor(str(ACTOR))
     lines = []
-    client = scr.ScrClient(agent, "127.0.0.1", s.port, silence_s=LONG, log=lines.append)
+    client = scr.ScrClient(scr.actor_driver(agent), "127.0.0.1", s.port, silence_s=LONG,
+                           log=lines.append)
     summary = client.drive()
     client.close()
     env = E.TorcsEnv(max_laps=1)
@@ -254,11 +255,46 @@ def test_client_laps_our_server_as_the_environment(server):
     assert s.result[0]["lap_times"][0] == pytest.approx(summary["lap_times"][0], abs=1e-3)
 
 
+def test_client_holds_actions_skips_bad_messages_restarts_and_stops():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(LONG)
+    agent = DDPG(29, E.TorcsEnv().action_space, hidden1=8, hidden2=8, final_init_std=1.0)
+    client = scr.ScrClient(scr.actor_driver(agent), "127.0.0.1", sock.getsockname()[1], hold=10,
+                           silence_s=LONG, log=lambda line: None)
+    summary = []
+    driving = threading.Thread(target=lambda: summary.append(client.drive()), daemon=True)
+    driving.start()
+
+    def identify():
+        text, addr = sock.recvfrom(65536)
+        assert scr.parse_identification(text.decode()) == E.REFERENCE_ANGLES
+        sock.sendto(b"***identified***\0", addr)
+        return addr
+    addr = identify()
+    sock.sendto(SAMPLE.replace("(speedX -0)", "(speedX nan)").encode(), addr)   # ignored
+    answers = []
+    for i in range(11):                  # every message differs: the actor's answer would too
+        sock.sendto(SAMPLE.replace("(angle 1.14492e-06)", f"(angle {0.1 * i})").encode(), addr)
+        answers.append(sock.recvfrom(65536)[0].decode())
+    assert len(set(answers[:10])) == 1 and answers[10] != answers[0]
+    first = scr.parse_action(answers[0])
+    assert first["gear"] == 1 and first["clutch"] == 0.5        # from rest in TORCS's neutral
+    sock.sendto(b"***restart***\0", addr)
+    addr = identify()                    # the client identifies again
+    sock.sendto(b"***shutdown***\0", addr)
+    driving.join(LONG)
+    assert summary and summary[0]["end"] == "shutdown by the server" and summary[0]["steps"] == 11
+    client.close()
+    sock.close()
+
+
 def test_client_reports_a_silent_server():
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))                    # a port that never answers
     agent = DDPG(29, E.TorcsEnv().action_space, hidden1=8, hidden2=8)
-    client = scr.ScrClient(agent, "127.0.0.1", sock.getsockname()[1], connect_s=1, log=print)
+    client = scr.ScrClient(scr.actor_driver(agent), "127.0.0.1", sock.getsockname()[1],
+                           connect_s=1, log=print)
     with pytest.raises(ConnectionError, match="no SCR server answered"):
         client.drive()
     client.close()
