@@ -273,9 +273,9 @@ class ScrClient:
     robot every 0.2 s, as the reference's build; 10 for stock TORCS, every 0.02 s)."""
 
     def __init__(self, driver, host="localhost", port=3001, hold=1, connect_s=30.0,
-                 silence_s=10.0, log=print):
-        self.driver, self.server, self.hold = driver, (host, port), hold
-        self.connect_s, self.silence_s, self.log = connect_s, silence_s, log
+                 silence_s=10.0, max_steps=None, log=print):
+        self.driver, self.server, self.hold, self.log = driver, (host, port), hold, log
+        self.connect_s, self.silence_s, self.max_steps = connect_s, silence_s, max_steps
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
     def close(self):
@@ -298,11 +298,15 @@ class ScrClient:
                               f"within {self.connect_s:.0f} s")
 
     def drive(self):
-        """Drive until the server shuts the race down or falls silent; the session's summary."""
+        """Drive until the server shuts the race down or falls silent, or for max_steps
+        messages; the session's summary."""
         self.identify()
         self.sock.settimeout(self.silence_s)
-        lap_times, last_lap_time, steps, reply = [], None, 0, None
+        lap_times, last_lap_time, steps, reply, unreadable, off_at = [], None, 0, None, 0, None
         while True:
+            if steps == self.max_steps:
+                end = f"{steps} messages answered (--max-steps)"
+                break
             try:
                 text = self.sock.recvfrom(65536)[0].decode("ascii", "replace")
             except socket.timeout:
@@ -323,18 +327,24 @@ class ScrClient:
                 if steps % self.hold == 0:
                     steer, accel, brake = self.driver(groups)
                     reply = format_action(steer, accel, brake, *gear_and_clutch(groups))
-                (lap_time,) = readings(groups, "lastLapTime")
+                lap_time, track_pos, dist = readings(groups, "lastLapTime", "trackPos", "distRaced")
             except ScrMessageError as e:
-                self.log(f"ignored an unreadable sensor message: {e}")
+                unreadable += 1
+                if unreadable == 1:
+                    self.log(f"ignored an unreadable sensor message: {e} (the next are counted)")
                 continue
             self.sock.sendto(reply.encode("ascii"), self.server)
             steps += 1
+            if abs(track_pos) > 1 and off_at is None:
+                off_at = dist
+                self.log(f"off the track after {dist:.0f} m (trackPos {track_pos:.2f})")
             if lap_time > 0 and lap_time != last_lap_time:
                 last_lap_time = lap_time
                 lap_times.append(lap_time)
                 self.log(f"lap {len(lap_times)}: {lap_time:.2f} s")
-        self.log(f"session over: {end}; laps {lap_times}")
-        return {"end": end, "lap_times": lap_times, "steps": steps}
+        self.log(f"session over: {end}; laps {lap_times}; {unreadable} unreadable messages")
+        return {"end": end, "lap_times": lap_times, "steps": steps, "off_track_at_m": off_at,
+                "unreadable": unreadable}
 
 
 # ---- Command line -------------------------------------------------------------------------------
@@ -360,6 +370,7 @@ def main(argv=None):
                             ", ours), 0.02 (stock TORCS); each action lasts 0.2 s")
     drive.add_argument("--connect-s", type=float, default=30.0,
                        help="give up if no server identifies us within this (default 30 s)")
+    drive.add_argument("--max-steps", type=int, help="stop after this many messages")
     args = parser.parse_args(argv)
     if args.command == "serve":
         if min(args.laps, args.races) < 1 or not args.timeout_ms > 0:
@@ -377,16 +388,21 @@ def main(argv=None):
         finally:
             server.close()
         return
+    import torch
     from ddpg import DDPG
+    torch.set_num_threads(1)    # a tiny network: more threads only spin against the server's
     hold = round(0.2 / args.server_period) if args.server_period > 0 else 0
     if hold < 1 or abs(hold * args.server_period - 0.2) > 1e-6:
         parser.error(f"--server-period must divide 0.2 s (0.2, 0.1, 0.04, 0.02, ...), "
                      f"got {args.server_period}")
+    if args.max_steps is not None and args.max_steps < 1:
+        parser.error(f"--max-steps must be at least 1, got {args.max_steps}")
     try:
         agent = DDPG.load_actor(args.actor)
     except (OSError, ValueError) as e:
         sys.exit(f"scr.py drive: {e}")
-    client = ScrClient(actor_driver(agent), args.host, args.port, hold, args.connect_s)
+    client = ScrClient(actor_driver(agent), args.host, args.port, hold, args.connect_s,
+                       max_steps=args.max_steps)
     try:
         client.drive()
     except ConnectionError as e:

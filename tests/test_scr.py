@@ -289,6 +289,30 @@ def test_client_holds_actions_skips_bad_messages_restarts_and_stops():
     sock.close()
 
 
+def test_client_stops_after_max_steps_and_says_where_it_left_the_track():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(LONG)
+    lines = []
+    client = scr.ScrClient(lambda groups: (0.0, 1.0, 0.0), "127.0.0.1", sock.getsockname()[1],
+                           silence_s=LONG, max_steps=3, log=lines.append)
+    summary = []
+    driving = threading.Thread(target=lambda: summary.append(client.drive()), daemon=True)
+    driving.start()
+    addr = sock.recvfrom(65536)[1]
+    sock.sendto(b"***identified***\0", addr)
+    for pos, dist in ((0.5, 10.0), (1.25, 12.5), (1.5, 15.0)):
+        sock.sendto(SAMPLE.replace("(trackPos -0.333338)", f"(trackPos {pos})")
+                    .replace("(distRaced 0)", f"(distRaced {dist})").encode(), addr)
+        sock.recvfrom(65536)
+    driving.join(LONG)
+    assert summary[0]["steps"] == 3 and "--max-steps" in summary[0]["end"]
+    assert summary[0]["off_track_at_m"] == 12.5
+    assert sum("off the track after 12 m" in line for line in lines) == 1
+    client.close()
+    sock.close()
+
+
 def test_client_reports_a_silent_server():
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))                    # a port that never answers
@@ -303,7 +327,9 @@ def test_client_reports_a_silent_server():
 
 def test_cli_refuses_bad_flags(capsys):
     for argv in (["drive", "--actor", "x.pt", "--server-period", "0.03"],
+                 ["drive", "--actor", "x.pt", "--max-steps", "0"],
                  ["serve", "--laps", "0"], ["serve", "--mode", "race"]):
         with pytest.raises(SystemExit):
             scr.main(argv)
-    assert "--server-period must divide 0.2 s" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--server-period must divide 0.2 s" in err and "--max-steps must be at least 1" in err
