@@ -30,6 +30,21 @@ SAMPLE = ("(angle 1.14492e-06)(curLapTime -0.982)(damage 0)(distFromStart 2580.6
           "200 200 200 200 150 100 60.2 35.4 21.9 14.3 6.5)(trackPos -0.333338)"
           "(wheelSpinVel 0 0 0 0)(z 0.345182)(focus -1 -1 -1 -1 -1)\0")
 
+# Two datagrams of real TORCS (the reference's build, vtorcs-RL-color, on Aalborg): on the grid
+# at rest (neutral, the focus reading ahead), and off the track at 84 km/h (rangefinders -1).
+TORCS_GRID = ("(angle 0.00166637)(curLapTime 0.198)(damage 0)(distFromStart 2577.54)"
+              "(totalDistFromStart -10.0066)(distRaced 0)(fuel 94)(gear 0)(lastLapTime 0)"
+              "(opponents" + " 200" * 36 + ")(racePos 1)(rpm 942.478)(speedX -0.0923881)"
+              "(speedY -0.0583491)(speedZ -0.052291)(track 9.44331 20.5755 32.3165 55.4531 "
+              "97.8982 158.892 196.261 200 200 200 200 174.372 106.4 73.6172 46.6783 26.9886 "
+              "15.9096 10.1904 4.70674)(trackPos -0.333259)(wheelSpinVel 0 0 0.249771 0)"
+              "(z 0.339744)(focus 192.99 200 200 174.372 91.1731)\0")
+TORCS_OFF = ("(angle -0.0346825)(curLapTime 7.858)(damage 4)(distFromStart 129.56)"
+             "(totalDistFromStart 129.56)(distRaced 139.567)(fuel 94)(gear 1)(lastLapTime 0)"
+             "(opponents" + " 200" * 36 + ")(racePos 1)(rpm 9590.29)(speedX 83.9594)"
+             "(speedY -2.77708)(speedZ -3.29746)(track" + " -1" * 19 + ")(trackPos 1.19043)"
+             "(wheelSpinVel 70.5579 70.5153 71.1972 71.1808)(z 0.337839)(focus -1 -1 -1 -1 -1)\0")
+
 
 # ---- The messages -------------------------------------------------------------------------------
 def test_parser_reads_torcs_sample():
@@ -40,6 +55,18 @@ def test_parser_reads_torcs_sample():
     assert len(g["opponents"]) == 36 and g["opponents"][-1] == 8.8184
     assert len(g["track"]) == 19 and g["track"][0] == 7.07107 and g["track"][-1] == 6.5
     assert g["gear"] == [0.0] and g["racePos"] == [5.0]
+
+
+@pytest.mark.parametrize("message", [TORCS_GRID, TORCS_OFF])
+def test_parser_and_writer_round_trip_real_torcs_messages(message):
+    groups = scr.parse_groups(message)
+    assert list(groups) == ORDER
+    assert [len(groups[name]) for name in ("opponents", "track", "wheelSpinVel", "focus")] == [
+        36, 19, 4, 5]
+    assert scr.format_groups(groups, integers=("gear", "racePos")) + "\0" == message
+    obs = scr.observation(groups)
+    assert obs[20] == pytest.approx(groups["trackPos"][0])
+    assert obs[21] == pytest.approx(groups["speedX"][0] / 300)
 
 
 def test_observation_scales_as_the_reference():
