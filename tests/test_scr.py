@@ -235,9 +235,12 @@ def test_server_reuses_the_last_action_without_an_answer(server):
     peer.send(INIT)
     assert peer.receive() == "***identified***\0"
     peer.sensors()
-    peer.send("(accel 1)(brake 0)")
-    speeds = [peer.sensors()["speedX"][0] for _ in range(5)]   # never answered: it goes on
-    assert speeds[-1] > speeds[0] > 0.0                        # with the throttle held open
+    peer.send("(accel 1)(brake 0)")          # the only answer: late or not, it is then held
+    speeds = []
+    while len(speeds) < 5 or speeds[-1] < 5.0:
+        speeds.append(peer.sensors()["speedX"][0])
+        assert len(speeds) < 100
+    assert speeds == sorted(speeds)           # the throttle held open, step after step
     assert sum("no answer within 50 ms" in line for line in s.lines) == 1
 
 
