@@ -268,9 +268,9 @@ def gear_and_clutch(groups):
 
 
 class ScrClient:
-    """A driver (groups -> [steer, accel, brake]; ``actor_driver`` makes one of an actor) on
-    any SCR server. ``hold``: messages each action is held for (1 for a server that calls its
-    robot every 0.2 s, as the reference's build; 10 for stock TORCS, every 0.02 s)."""
+    """A driver (groups -> [steer, accel, brake], or None to stop; ``actor_driver`` makes one
+    of an actor) on any SCR server. ``hold``: messages each action is held for (1 for a server
+    that calls its robot every 0.2 s, as the reference's build; 10 for stock TORCS's 0.02 s)."""
 
     def __init__(self, driver, host="localhost", port=3001, hold=1, connect_s=30.0,
                  silence_s=10.0, max_steps=None, log=print):
@@ -325,8 +325,11 @@ class ScrClient:
             try:
                 groups = parse_groups(text)
                 if steps % self.hold == 0:
-                    steer, accel, brake = self.driver(groups)
-                    reply = format_action(steer, accel, brake, *gear_and_clutch(groups))
+                    action = self.driver(groups)
+                    if action is None:
+                        end = "the driver stopped"
+                        break
+                    reply = format_action(*action, *gear_and_clutch(groups))
                 lap_time, track_pos, dist = readings(groups, "lastLapTime", "trackPos", "distRaced")
             except ScrMessageError as e:
                 unreadable += 1

@@ -343,6 +343,20 @@ def test_client_stops_after_max_steps_and_says_where_it_left_the_track():
     sock.close()
 
 
+def test_client_stops_when_its_driver_says_so(server):
+    s = server()
+    seen = []
+
+    def driver(groups):
+        seen.append(groups["curLapTime"][0])
+        return None if len(seen) == 3 else (0.0, 1.0, 0.0)
+    client = scr.ScrClient(driver, "127.0.0.1", s.port, silence_s=LONG, log=lambda line: None)
+    summary = client.drive()
+    client.close()
+    assert summary["end"] == "the driver stopped" and summary["steps"] == 2
+    assert seen == [0.0, pytest.approx(0.2), pytest.approx(0.4)]
+
+
 def test_client_reports_a_silent_server():
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))                    # a port that never answers
