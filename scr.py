@@ -170,7 +170,10 @@ class ScrServer:
     def _wait_for_identification(self):
         self.sock.settimeout(None)
         while True:
-            data, client = self.sock.recvfrom(65536)
+            try:
+                data, client = self.sock.recvfrom(65536)
+            except ConnectionError:         # Windows: a past client's port closed
+                continue
             angles = parse_identification(data.decode("ascii", "replace"))
             if angles is not None:
                 self.log(f"identified {client[0]}:{client[1]}, rangefinders at {list(angles)}")
@@ -186,6 +189,8 @@ class ScrServer:
                 data, _ = self.sock.recvfrom(65536)
             except socket.timeout:
                 return None
+            except ConnectionError:         # Windows: a closed client's port, on the next read
+                continue
             try:
                 return parse_action(data.decode("ascii", "replace"))
             except ScrMessageError as e:

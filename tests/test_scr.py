@@ -111,6 +111,21 @@ def test_action_as_carcontrol_reads_it():
     assert written == "(accel 1)(brake 0)(gear 3)(steer -0.25)(clutch 0.5)(focus 360)(meta 0)"
 
 
+def test_no_datagram_crashes_the_server_parsers():
+    rng = np.random.default_rng(0)
+    alphabet = list("() ()-.e0123456789") + ["accel", "steer", "focus", "meta", "gear", "nan",
+                                              "inf", "SCR", "(init", "\0", "\xff"]
+    for _ in range(3000):
+        text = "".join(rng.choice(alphabet, size=rng.integers(0, 40)))
+        try:
+            action = scr.parse_action(text)
+            assert all(math.isfinite(v) for v in action.values())
+        except scr.ScrMessageError:
+            pass
+        angles = scr.parse_identification(text)
+        assert angles is None or (len(angles) == 19 and all(abs(a) <= 180 for a in angles))
+
+
 def test_identification():
     assert scr.parse_identification(INIT.decode()) == E.REFERENCE_ANGLES
     fan = scr.parse_identification("SCR-VIS(init " + " ".join(["5"] * 19) + ")")
@@ -242,6 +257,19 @@ def test_server_reuses_the_last_action_without_an_answer(server):
         assert len(speeds) < 100
     assert speeds == sorted(speeds)           # the throttle held open, step after step
     assert sum("no answer within 50 ms" in line for line in s.lines) == 1
+
+
+def test_server_outlives_a_client_that_leaves(server):
+    s = server(timeout_s=0.01)
+    peer = Peer(s.port)
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    peer.sock.close()                      # gone: the server reuses the last action (none)
+    for _ in range(int(LONG * 10)):        # until the no-progress end, 10 s of race later
+        if s.result:
+            break
+        threading.Event().wait(0.1)
+    assert s.result[0]["end"] == "no_progress"
 
 
 def test_server_ignores_a_malformed_answer(server):
