@@ -660,3 +660,30 @@ def test_each_equation_has_exactly_one_home_in_code():
     (eq9,) = [line for line in lines if "# eq. 9" in line]
     assert "theta'" in eq8 and "theta" in eq8.split("#")[0]
     assert "w'" in eq9 and "w_targ" in eq9.split("#")[0]
+
+
+def test_sizes_init_and_replay_seed_follow_the_config():
+    agent = DDPG(7, TORCS_BOX, hidden1=16, hidden2=24, final_init_std=0.5, seed=3)
+    shapes = [tuple(p.shape) for p in agent.critic.parameters()]
+    assert shapes == [(16, 7), (16,), (24, 16), (24,), (24, 3), (24, 24), (24,), (1, 24), (1,)]
+    assert [tuple(p.shape) for p in agent.actor.parameters()][::2] == [(16, 7), (24, 16), (3, 24)]
+    last = list(agent.actor.parameters())[-2].detach().numpy()
+    assert 0.35 < last.std() < 0.65                 # N(0, 0.5^2), not the default 1e-4
+    # the actor's bounds are not trained, so not in its weights
+    assert all("bounds" not in name for name in agent.actor.state_dict())
+    # replay sampling is seeded by the agent's seed
+    def sampled(seed):
+        a = DDPG(7, TORCS_BOX, hidden1=4, hidden2=4, seed=seed)
+        for i in range(50):
+            a.buffer.add(np.full(7, i, np.float32), np.zeros(3, np.float32), float(i),
+                         np.zeros(7, np.float32), False)
+        return a.buffer.sample(16).reward.tolist()
+    assert sampled(3) == sampled(3) and sampled(3) != sampled(4)
+
+
+def test_a_file_that_is_not_a_torch_save_says_so(tmp_path):
+    text = tmp_path / "notes.pt"
+    text.write_text("# not a checkpoint\n")
+    with pytest.raises(ValueError, match=r"notes.pt: cannot load it as a 'ddpg-actor-v2' file: "
+                                         r"not tensors torch.save wrote$"):
+        DDPG.load_actor(text)
