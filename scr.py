@@ -62,9 +62,10 @@ def parse_groups(text):
     for match in _GROUP.finditer(text):
         if text[end:match.start()].strip():
             raise ScrMessageError(f"text outside the (name value ...) groups: {text[end:]!r:.60}")
-        if not match.group(1).split():
+        parts = match.group(1).split()
+        if not parts:
             raise ScrMessageError(f"an empty group () in {text!r:.60}")
-        name, *values = match.group(1).split()
+        name, *values = parts
         try:
             groups[name] = [float(v) for v in values]
         except ValueError:
@@ -296,7 +297,7 @@ class ScrClient:
                 if b"***identified***" in self.sock.recvfrom(65536)[0]:
                     self.log(f"identified by {self.server[0]}:{self.server[1]}")
                     return
-            except (socket.timeout, ConnectionRefusedError):
+            except (socket.timeout, ConnectionError):     # nobody there, or a closed port
                 self.log(f"no answer from {self.server[0]}:{self.server[1]} "
                          f"({attempt + 1} s), retrying")
         raise ConnectionError(f"no SCR server answered on {self.server[0]}:{self.server[1]} "

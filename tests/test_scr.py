@@ -184,7 +184,8 @@ def server():
                 s.result.extend(s.serve(1))
             except OSError:               # the test ended mid-race and closed the socket
                 pass
-        threading.Thread(target=run, daemon=True).start()
+        s.thread = threading.Thread(target=run, daemon=True)
+        s.thread.start()
         servers.append(s)
         return s
     yield start
@@ -265,10 +266,7 @@ def test_server_outlives_a_client_that_leaves(server):
     peer.send(INIT)
     assert peer.receive() == "***identified***\0"
     peer.sock.close()                      # gone: the server reuses the last action (none)
-    for _ in range(int(LONG * 10)):        # until the no-progress end, 10 s of race later
-        if s.result:
-            break
-        threading.Event().wait(0.1)
+    s.thread.join(LONG)                    # until the no-progress end, 10 s of race later
     assert s.result[0]["end"] == "no_progress"
 
 
