@@ -44,7 +44,6 @@ SENSOR_COUNTS = dict(SENSOR_GROUPS)
 ACTION_DEFAULTS = {"accel": 0.0, "brake": 0.0, "gear": 1, "steer": 0.0, "clutch": 0.0,
                    "focus": 0, "meta": 0}
 NO_FOCUS = 360
-SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM   # SCR's "rpm" is 10 x the engine's rad/s: 1.047 x rpm
 Z_M = 0.34                              # SCR's z of car1-trb1 at rest in TORCS (flat track)
 FUEL_L = 94.0                           # car1-trb1.xml: initial fuel; our car burns none
 FOCUS_COOLDOWN_S = 1.0                  # scr_server.cpp: one focus reading per second
@@ -131,7 +130,7 @@ def sensor_message(env, info, focus_reading):
     race = info.get("race_distances")
     total = race[0] if race is not None else env.track.length * info["lap"] + info["distFromStart"]
     readings = dict(info, totalDistFromStart=total, fuel=FUEL_L, z=Z_M,
-                    rpm=info["rpm"] * SCR_RPM_PER_RPM, focus=focus_reading)
+                    focus=focus_reading)
     return format_groups({name: readings[name] for name in SENSOR_COUNTS},
                          integers=("gear", "racePos")) + "\0"
 
@@ -254,8 +253,7 @@ def observation(groups):
     """An SCR sensor message's groups -> the 29 values TorcsEnv observes (the same function)."""
     angle, track, track_pos, vx, vy, vz, spin, rpm = readings(
         groups, "angle", "track", "trackPos", "speedX", "speedY", "speedZ", "wheelSpinVel", "rpm")
-    return torcs_env.scaled_observation(angle, track, track_pos, vx, vy, vz, spin,
-                                        rpm / SCR_RPM_PER_RPM)
+    return torcs_env.scaled_observation(angle, track, track_pos, vx, vy, vz, spin, rpm)
 
 
 def actor_driver(agent):

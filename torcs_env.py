@@ -1,8 +1,9 @@
 """A pure-numpy stand-in, on TORCS's own data, for TORCS as the paper uses it (§3.3, §4.2).
 
 - Track (§4.2: Aalborg): TORCS's track geometry, from the segment table of a track file.
-- Car: TORCS's car1-trb1 as a kinematic bicycle whose tyres cannot pass a friction circle, so
-  that a car driven too fast slides and spins (the drift §3.3 blames for wrong-way exits).
+- Car: TORCS's car1-trb1 as an understeering kinematic bicycle whose tyres cannot pass a
+  friction ellipse, so that a car driven too fast slides (the drift §3.3 blames for wrong-way
+  exits); calibrated against real TORCS (benchmarks/real_torcs.py).
 - Sensors (§3.3, Table 1): SCR's readings and the reference implementation's 29 values, in
   SCR's conventions (rangefinder angles clockwise; trackPos +1 and steering +1 to the left).
 - Opponents (§4.2: "9 other competitors"): TORCS's starting grid, scripted drivers in five skill
@@ -389,14 +390,28 @@ class Track:
         return out
 
 
-# ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-circle grip limit ------------
-# TORCS 1.3.7's car1-trb1 (../shared/torcs-tracks/car1-trb1.xml; SCR's car), its file's sections:
+# ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit -----------
+# car1-trb1 (SCR's car) as the reference's TORCS build has it (vtorcs-RL-color: ../shared/
+# torcs-tracks/car1-trb1.vtorcs.xml), its file's sections; CALIBRATED: fitted to that TORCS's
+# own launch, stops and corners (python benchmarks/real_torcs.py --torcs PREFIX).
 CAR_LENGTH, CAR_WIDTH = 4.52, 1.94          # Car: body length, width (m)
 MASS = 1150.0                               # Car: mass (kg), fuel included
 CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
 TYRE_MU = 1.6                               # Wheels: mu
+# The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking), and
+# across it (cornering) mu x Aalborg's asphalt friction (aalborg.xml, asphalt-aa-bw1: 1.2), as
+# TORCS multiplies them. CALIBRATED: TORCS's car stops harder, at about 2.7 g.
+GRIP_ALONG = 2.45
+GRIP_ACROSS = 1.92                          # TYRE_MU x 1.2
+# CALIBRATED (launch): a spinning tyre's drive; near its dynamic friction (Wheels: 80%) of mu
+# x friction, 1.54.
+GRIP_SPINNING = 1.58
+# CALIBRATED: understeer. The heading turns at u tan(delta) / (L (1 + (u / UNDERSTEER_MS)^2)),
+# a car's steady-state response (the kinematic bicycle's at low speed): TORCS's car needs more
+# steer the faster it goes.
+UNDERSTEER_MS = 14.0
 # Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
 WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
@@ -408,7 +423,7 @@ TORQUE_NM = (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0, 415.
 REV_LIMIT, REV_MAX, IDLE_RPM = 9152.0, 10000.0, 900.0     # Engine: revs limiter, maxi, tickover
 GEAR_RATIO = (0.0, 3.0, 1.9, 1.4, 1.1, 0.9, 0.77)         # Gearbox: 1st-6th (index = gear)
 FINAL_DRIVE = 4.5                           # Rear Differential: ratio
-EFFICIENCY = 0.95 * 0.9625                  # Gearbox (about 0.95) times differential efficiency
+EFFICIENCY = 0.95 * 0.9625     # Gearbox: gears' efficiency (0.94-0.983), Rear Differential's
 # Automatic gearbox by speed, the reference client's rule: up at 50, 80, 110, 140, 170 km/h.
 # Down 10 km/h lower, so that the box does not hunt at a threshold.  Index = current gear.
 UPSHIFT_MS = tuple(v / 3.6 for v in (0, 50, 80, 110, 140, 170, math.inf))
@@ -420,12 +435,12 @@ LAUNCH_RPM = 4000.0
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
 # about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS).
 BRAKE_DECEL = 43.0
-ENGINE_BRAKE_NM = 50.0                      # engine drag torque at REV_MAX with the pedal up
-# Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.35,
+ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
+# Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
 # A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
 # 0.69 + 0.70 times the ground effect at the static ride heights (about 1.41) + 4 x the wings'.
 _WINGS = 0.25 * math.sin(math.radians(6)) + 0.7 * math.sin(math.radians(14))
-DRAG_PER_MASS = (0.645 * 0.35 * 1.92 + 1.23 * _WINGS) / MASS
+DRAG_PER_MASS = (0.645 * 0.345 * 1.92 + 1.23 * _WINGS) / MASS
 DOWNFORCE_PER_MASS = ((0.69 + 0.70) * 1.41 + 4 * 1.23 * _WINGS) / MASS
 G = 9.81
 ROLLING_RESISTANCE = 0.015                  # tarmac: rolling drag as a fraction of weight
@@ -437,15 +452,15 @@ SLIDE_YAW_RATE = 1.0
 # on (wheelspin at launch); it raises rpm and the rear wheelSpinVel readings.
 WHEELSPIN_S = 0.5
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's rad/s (1.047 x rpm)
 
 
 class CarState:
     """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
     the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
     anticlockwise from +x) and yaw_rate; wheelspin is the drive the rear tyres could not pass
-    on, a_tyre and a_limit the last substep's tyre acceleration and grip limit (m/s^2)."""
-    __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear", "rpm", "wheelspin",
-                 "a_tyre", "a_limit")
+    on, a_limit the last substep's cornering limit (m/s^2)."""
+    __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear", "rpm", "wheelspin", "a_limit")
 
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
@@ -453,7 +468,7 @@ class CarState:
         self.yaw, self.yaw_rate = yaw, 0.0
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
-        self.rpm, self.wheelspin, self.a_tyre, self.a_limit = IDLE_RPM, 0.0, 0.0, TYRE_MU * G
+        self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
 
     @property
     def pose(self):
@@ -469,10 +484,16 @@ def automatic_gear(gear, u):
     return gear - 1 if u < DOWNSHIFT_MS[gear] else gear
 
 
+def effective_wheelbase(u):
+    """The wheelbase a kinematic bicycle would need to turn as the understeering car does at
+    speed u (m/s): its heading turns at u tan(delta) / effective_wheelbase(u)."""
+    return WHEELBASE * (1.0 + (u / UNDERSTEER_MS) ** 2)
+
+
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
     """Advance ``car`` by one physics substep of dt s: steer in [-1, 1] (+1 full left lock),
     accel and brake in [0, 1], grip multiplies the tyres' mu (1 on tarmac), rolling is the
-    surface's rolling drag per weight. Returns a_tyre / a_limit (1: at the limit, sliding).
+    surface's rolling drag per weight. Returns the grip used (1: on the ellipse, sliding).
 
     1. Drag slows the body along its velocity (the air, not the tyres).
     2. The engine (torque curve x throttle, through gear and final drive) drives the rear
@@ -480,9 +501,11 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
        brake, rolling drag and engine braking slow the car, never reverse it (with the
        throttle both act, as in TORCS: a firm brake wins).
     3. The kinematic bicycle (the rear axle moves along the heading, which turns at
-       u tan(delta) / L) says where the velocity should be after dt; the tyres must supply that
-       acceleration. Beyond the friction circle |a| <= mu (g + downforce / m) they give the
-       limit in its direction: the car slides, its velocity lagging the heading (speedY != 0).
+       u' tan(delta) / effective_wheelbase(u), u' the speed after step 2: understeer) says
+       where the velocity should be after dt; the tyres must supply that acceleration. Beyond
+       the friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
+       (g + downforce / m)^2 they give the limit in its direction: the car slides, its
+       velocity lagging the heading (speedY != 0).
     4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
        steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
     """
@@ -499,26 +522,29 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     i = min(int(rpm / 1000.0), len(TORQUE_NM) - 2)      # the torque curve, interpolated
     torque = TORQUE_NM[i] + (rpm / 1000.0 - i) * (TORQUE_NM[i + 1] - TORQUE_NM[i])
     a_drive = accel * torque * per_nm if rpm < REV_LIMIT else 0.0
-    a_limit = grip * TYRE_MU * (G + DOWNFORCE_PER_MASS * u * u)
-    car.wheelspin = max(a_drive - REAR_LOAD_SHARE * a_limit, 0.0)
+    weight = grip * (G + DOWNFORCE_PER_MASS * u * u)          # per mass, times the surface's
+    a_along, a_across = GRIP_ALONG * weight, GRIP_ACROSS * weight
+    car.wheelspin = max(a_drive - REAR_LOAD_SHARE * GRIP_SPINNING * weight, 0.0)
     u_free = u + (a_drive - car.wheelspin) * dt
     engine_brake = (1.0 - accel) * ENGINE_BRAKE_NM * rpm / REV_MAX * per_nm
     resist = (brake * BRAKE_DECEL + rolling * G + engine_brake) * dt
     u_target = u_free - min(max(u_free, -resist), resist)         # stops, never reverses
-    yaw_rate = u_target * math.tan(steer * STEER_LOCK) / WHEELBASE
+    yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u)
     yaw_kin = car.yaw + yaw_rate * dt
     ax = (u_target * math.cos(yaw_kin) - vx) / dt
     ay = (u_target * math.sin(yaw_kin) - vy) / dt
-    a_request = math.hypot(ax, ay)
-    scale = min(1.0, a_limit / a_request) if a_request > 0.0 else 1.0
+    cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
+    use = math.hypot((ax * cos_yaw + ay * sin_yaw) / a_along,
+                     (ay * cos_yaw - ax * sin_yaw) / a_across)       # 1 on the ellipse
+    scale = min(1.0, 1.0 / use) if use > 0.0 else 1.0
     vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
     if scale < 1.0:
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt
         yaw_rate = turn + min(max(yaw_rate - turn, -SLIDE_YAW_RATE), SLIDE_YAW_RATE)
     car.yaw, car.yaw_rate, car.vx, car.vy = car.yaw + yaw_rate * dt, yaw_rate, vx_new, vy_new
     car.x, car.y = car.x + vx_new * dt, car.y + vy_new * dt
-    car.a_tyre, car.a_limit = a_request * scale, a_limit
-    return car.a_tyre / a_limit
+    car.a_limit = a_across
+    return use * scale
 
 
 def car_readings(car, steer):
@@ -635,9 +661,12 @@ class DriverSkill(NamedTuple):
     lane: int
 
 
-SKILLS = (   # name, grip, brake, top km/h, reaction s, lane; lap times: benchmarks/opponents.py
-    DriverSkill("pro", 1.00, 0.80, 330.0, 0.30, 2),
-    DriverSkill("semi-pro", 0.88, 0.70, 250.0, 0.40, 2),
+# Lap times alone on Aalborg (benchmarks/opponents.py): the three fastest as TORCS's robots with
+# this car lap real TORCS's Aalborg (benchmarks/real_torcs.py): pro as berniw, olethros and
+# bt's median, semi-pro as damned, amateur as inferno; the two slowest slower than any robot.
+SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
+    DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 3),
+    DriverSkill("semi-pro", 0.90, 0.80, 250.0, 0.40, 3),
     DriverSkill("amateur", 0.76, 0.60, 210.0, 0.50, 3),
     DriverSkill("rookie", 0.62, 0.50, 180.0, 0.60, 1),
     DriverSkill("novice", 0.50, 0.40, 150.0, 0.80, 2),
@@ -675,7 +704,8 @@ def default_field(n):
 def speed_profiles(track):
     """(lane offsets, speeds (m/s) of every skill on every lane every PROFILE_DS m: (levels,
     lanes, bins)), once per track. A lane at offset d has curvature kappa / (1 - kappa d), its
-    corner speed grip mu (g + D v^2) = v^2 |kappa| (D: downforce), capped at the top speed; a
+    corner speed grip mu (g + D v^2) = v^2 |kappa| (D: downforce), capped where full lock
+    turns the understeering car no tighter, and at the top speed; a
     backward pass, twice round, lowers each bin to what braking at brake mu (g + D v^2) can
     reach before the next."""
     half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
@@ -684,13 +714,17 @@ def speed_profiles(track):
     s = np.arange(n) * PROFILE_DS
     kappa = track.curvature_at(np.stack((s, s + PROFILE_DS)))[:, None, :]       # bin ends
     line = np.abs(kappa / (1.0 - kappa * lanes[:, None])).max(axis=0)          # (lanes, n)
-    grip = np.array([k.grip for k in SKILLS])[:, None, None] * TYRE_MU
+    grip = np.array([k.grip for k in SKILLS])[:, None, None] * GRIP_ACROSS
     with np.errstate(divide="ignore"):
         v2 = np.where(line > grip * DOWNFORCE_PER_MASS,
                       grip * G / (line - grip * DOWNFORCE_PER_MASS), np.inf)
+    # and no faster than full lock turns the understeering car: tan(lock) / L_eff(v) >= line
+    with np.errstate(divide="ignore"):
+        v2 = np.minimum(v2, UNDERSTEER_MS ** 2 * np.maximum(
+            math.tan(STEER_LOCK) / (WHEELBASE * line) - 1.0, 0.0))
     top = np.array([k.top_kmh / MS_TO_KMH for k in SKILLS])[:, None, None]
     v2 = np.minimum(v2, top ** 2).reshape(-1, n)
-    decel = np.repeat([k.brake * TYRE_MU for k in SKILLS], N_LANES)
+    decel = np.repeat([k.brake * GRIP_ALONG for k in SKILLS], N_LANES)
     for i in list(range(n - 1, -1, -1)) * 2:
         ahead = v2[:, (i + 1) % n]
         v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * PROFILE_DS * decel * (
@@ -725,7 +759,7 @@ class ScriptedDrivers:
         self.profile = table[[SKILLS.index(k) for k in self.skills]]      # (drivers, lanes, n)
         self.pref = np.array([k.lane for k in self.skills])
         self.reaction = np.array([k.reaction_s for k in self.skills])
-        self.decel = np.array([k.brake * TYRE_MU * G for k in self.skills])
+        self.decel = np.array([k.brake * GRIP_ALONG * G for k in self.skills])
         self.lane = np.abs(offsets[:, None] - self.lanes).argmin(axis=1)
         self.held_s = np.zeros(len(self.skills))     # time held up behind a stopped car
 
@@ -748,7 +782,7 @@ class ScriptedDrivers:
         v_lead = np.maximum(v_along, 0.0)
         gap = along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
         b, react = self.decel[:, None], self.reaction[:, None]
-        b_lead = TYRE_MU * (G + DOWNFORCE_PER_MASS * v_lead ** 2)
+        b_lead = GRIP_ALONG * (G + DOWNFORCE_PER_MASS * v_lead ** 2)
         v_safe = -b * react + np.sqrt((b * react) ** 2 + 2.0 * b * np.maximum(gap, 0.0)
                                       + b / b_lead * v_lead ** 2)
         lead = v_safe.argmin(axis=1)
@@ -779,7 +813,8 @@ class ScriptedDrivers:
         dx, dy = px - rear[1:, 0], py - rear[1:, 1]
         cos_yaw, sin_yaw = np.cos(rear[1:, 2]), np.sin(rear[1:, 2])
         fwd, left = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
-        steer = np.arctan(2.0 * WHEELBASE * left / (fwd * fwd + left * left)) / STEER_LOCK
+        wheelbase = effective_wheelbase(v_me)                   # steering through understeer
+        steer = np.arctan(2.0 * wheelbase * left / (fwd * fwd + left * left)) / STEER_LOCK
         steer = np.where(escape, side * (turned < ESCAPE_TURN), steer)
         accel = (v_target - v_me) * THROTTLE_GAIN
         brake = (v_me - v_target) / (self.control_dt * BRAKE_DECEL)
@@ -821,7 +856,7 @@ class ScriptedDrivers:
 # the circles about the CGs that hold them, the narrow phase the separating-axis test.
 CG_RADIUS = math.hypot(0.5 * CAR_LENGTH, 0.5 * CAR_WIDTH)    # 2.46 m
 # A car's acceleration without contact is below the grip with downforce plus drag at 360 km/h
-A_MAX = TYRE_MU * (G + DOWNFORCE_PER_MASS * 100.0 ** 2) + DRAG_PER_MASS * 100.0 ** 2
+A_MAX = GRIP_ALONG * (G + DOWNFORCE_PER_MASS * 100.0 ** 2) + DRAG_PER_MASS * 100.0 ** 2
 RESTITUTION = 0.1            # of the closing speed along the contact normal (nearly inelastic)
 # Damage points per N s of impulse, TORCS-like (its car-car rule is of this form): a 10 m/s
 # rear-end costs each car about 630 points.
@@ -925,7 +960,7 @@ class TorcsEnv(gym.Env):
     | 20 | trackPos: 0 on the axis, +1 left edge, -1 right edge | - | as is |
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
     | 24-27 | wheelSpinVel: front right, front left, rear right, rear left | rad/s | / 100 |
-    | 28 | rpm | rpm | / 10000 |
+    | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
     or any 19 angles in SCR's convention (degrees clockwise from the heading).
@@ -1184,11 +1219,11 @@ class TorcsEnv(gym.Env):
         speed_x, speed_y, wheel_spin = car_readings(car, steer)
         dist_raced = float(self._race[0] - self._race_start)
         self._progress[self._steps % len(self._progress)] = dist_raced
-        laps = self._lap_times[0]
+        laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM
         info = {
             "angle": angle, "track": self._ranges, "trackPos": float(track_pos),
             "speedX": speed_x * MS_TO_KMH, "speedY": speed_y * MS_TO_KMH, "speedZ": 0.0,
-            "wheelSpinVel": np.array(wheel_spin), "rpm": car.rpm, "gear": car.gear,
+            "wheelSpinVel": np.array(wheel_spin), "rpm": scr_rpm, "gear": car.gear,
             "distRaced": dist_raced, "distFromStart": float(s[0]), "lap": len(laps),
             "curLapTime": self._time - self._lap_start[0],
             "lastLapTime": laps[-1] if laps else 0.0, "lap_times": list(laps),
@@ -1202,7 +1237,7 @@ class TorcsEnv(gym.Env):
             info.update(opponent_poses=np.column_stack((poses[1:, :2], _wrap(poses[1:, 2]))),
                         race_distances=self._race.copy(), collisions=self._collisions)
         obs = scaled_observation(angle, self._ranges, track_pos, info["speedX"], info["speedY"],
-                                 0.0, wheel_spin, car.rpm)
+                                 0.0, wheel_spin, scr_rpm)
         return obs, info
 
     def _count_laps(self, ds):

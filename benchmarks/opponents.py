@@ -8,13 +8,20 @@ also reports how far the opponent strayed from the axis (|trackPos| > 1 is off t
 to show the driver stays on the track, and any contact with ours.
 
     python benchmarks/opponents.py [--laps 3] [--track aalborg|PATH]
+
+On Aalborg it also prints TORCS's robots' lap times, measured in real TORCS, which the levels
+are set against (results/real_torcs.json, written by benchmarks/real_torcs.py).
 """
 import argparse
+import json
+import statistics
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torcs_env as E  # noqa: E402
+
+ROBOTS = Path(__file__).resolve().parents[1] / "results" / "real_torcs.json"
 
 
 def drive_alone(skill, laps, track):
@@ -50,6 +57,11 @@ def main(argv=None):
         print(f"{skill.name:<10} {skill.grip:5.2f} {skill.brake:5.2f} {skill.reaction_s:7.2f}  {skill.top_kmh:5.0f}  "
               f"{lane}  {flying}  {', '.join(f'{t:.1f}' for t in times):<24}  {worst:.2f}"
               + (f"  contacts {contacts}" if contacts else ""))
+    if ROBOTS.exists() and args.track == "aalborg":      # what the levels are set against
+        print("\nTORCS's robots on real TORCS's Aalborg (benchmarks/real_torcs.py), lap 3, "
+              "median of their races:")
+        for robot, races in json.loads(ROBOTS.read_text())["robots"].items():
+            print(f"{robot:<10} {statistics.median(race[2] for race in races):.1f} s")
 
 
 if __name__ == "__main__":

@@ -1,119 +1,483 @@
-"""Our simulator against real TORCS, through SCR (§3.3): the same open-loop programs driven by
-the same `scr.ScrClient` in TORCS and in `scr.ScrServer`, side by side.
+"""Our simulator against real TORCS (§3.3, §4.2): the same controllers, driven by the same
+`scr.ScrClient`, in TORCS and in `scr.ScrServer`, side by side; and TORCS's robots' lap times.
 
-    python benchmarks/real_torcs.py --torcs PREFIX [--run-sh PATH/run.sh]
+    python benchmarks/real_torcs.py --torcs PREFIX            # TORCS runs are cached
+    python benchmarks/real_torcs.py --torcs PREFIX --fresh    # measure TORCS again
+    python benchmarks/real_torcs.py                           # ours against the cached TORCS
 
-PREFIX is a TORCS with the scr_server robot built headless (for the reference's build,
-vtorcs-RL-color from github.com/ugo-nama-kun/gym_torcs; its scr_server listens on UDP 3101 and
-calls the robot every 0.2 s). Each program starts one race with `run.sh PREFIX` (it prints the
-torcs-bin PID; a race ends when the program stops, and TORCS is stopped), races Aalborg from
-the grid, and steers to the track's axis all the while (snakeoil's example gains). Programs:
+PREFIX is a TORCS with the scr_server robot built headless: the reference's build, vtorcs-RL-color
+from github.com/ugo-nama-kun/gym_torcs (../shared/tools/real-torcs/build.sh builds it; its
+scr_server listens on UDP 3101 and calls the robot every 0.2 s, as ours). Each TORCS run writes
+the race file (Aalborg, one car, 3 laps) into PREFIX, starts `PREFIX/bin/torcs -T`, drives one
+program from the grid and stops TORCS. TORCS's results are kept in --cache, so a stopped run
+resumes and the figures are printed and drawn without TORCS.
 
-| program | what |
+| program | what the controller does |
 |---|---|
 | launch | full throttle from rest for 6 s, then full brake until stopped |
+| brake100 | full throttle to 100 km/h, then full brake until stopped (the start straight) |
+| flying | a lap at LAP_SAFE_KMH, full throttle down the longest straight (from 390's exit over the line), full brake BRAKE_AT_M past the line until stopped |
 | coast | full throttle to 100 km/h, then neither pedal for 3 s |
+| corner | LAP_SAFE_KMH, but v from CORNER_LEAD_M before one of the tightest corners (radius 12.2 m) to its end; v bisected to the highest at which the car stays on the track |
+| steer v | full throttle to v on the start straight, then a fixed steer STEP_STEER for STEP_S, holding v: how far the heading turns |
+| lap v | one lap at a constant target speed v |
+| actor | the committed actor (--actor), 2 laps |
 
-Printed per program: speedX (km/h) at each second, and for launch the braking distance and
-time from the first braking step to a stop. Without TORCS it says so and exits.
+Every program steers with SCR's SimpleDriver rule, (angle - trackPos / 2) / steer lock, and
+holds its target speed with pedals in proportion to the error. Robots (ROBOTS) race 3 laps
+alone, ROBOT_RACES times each; their lap times come from TORCS's log. The figure
+(results/real_torcs.png): speed against time (launch, flying) and against distance (actor).
 """
 import argparse
-import math
+import contextlib
+import hashlib
+import json
+import os
+import re
+import signal
+import statistics
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 import scr  # noqa: E402
+from torcs_env import STEER_LOCK, Track  # noqa: E402
 
-RUN_SH = Path(__file__).resolve().parents[2] / "shared" / "tools" / "real-torcs" / "run.sh"
-DT = 0.2                                      # s per message: the reference's build, and ours
+TORCS_RACE = Path("share/games/torcs/config/raceman/quickrace.xml")    # the copy -T reads
+RACE_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE params SYSTEM "params.dtd">
+<params name="Quick Race">
+  <section name="Header"><attstr name="name" val="Quick Race"/>
+    <attnum name="priority" val="10"/></section>
+  <section name="Tracks"><attnum name="maximum number" val="1"/>
+    <section name="1"><attstr name="name" val="aalborg"/><attstr name="category" val="road"/>
+    </section></section>
+  <section name="Races"><section name="1"><attstr name="name" val="Quick Race"/></section>
+  </section>
+  <section name="Quick Race"><attnum name="distance" unit="km" val="0"/>
+    <attstr name="type" val="race"/><attstr name="starting order" val="drivers list"/>
+    <attstr name="display mode" val="results only"/><attstr name="display results" val="no"/>
+    <attstr name="restart" val="yes"/><attnum name="laps" val="{laps}"/></section>
+  <section name="Drivers"><attnum name="maximum number" val="40"/>
+    <attnum name="focused idx" val="{idx}"/><attstr name="focused module" val="{module}"/>
+    <section name="1"><attnum name="idx" val="{idx}"/><attstr name="module" val="{module}"/>
+    </section></section>
+</params>
+"""
+TORCS_PORT = 3101
+DT = 0.2                       # s per message: the reference's build, and ours
+TRACK = Track.aalborg()
+STRAIGHT_M = 178.4             # from 390's exit to the line ("400", "403"); the hairpin at 180
+LAP_SAFE_KMH = 40.0            # both cars lap Aalborg at this target speed
+BRAKE_AT_M = 90.0              # the flying program's braking point, past the line
+CORNER_LEAD_M, CORNER_EXIT_M = 50.0, 40.0   # the corner program: its speed from, and to
+BISECT = (LAP_SAFE_KMH, 120.0, 6)      # corner speeds: low, high, halvings (to 1.25 km/h)
+LAP_FROM_M = 50.0              # a constant-speed lap is timed from here to here a lap on
+STEP_KMH, STEP_STEER, STEP_S = (60.0, 90.0, 120.0), 0.1, 1.0   # steer held 1 s on the straight
+LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
+# (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
+ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
+MAX_STEPS = 3000               # a car that stopped on the track ends its program here
+ROBOT_RACES = 7                # TORCS's robots do not lap identically race to race
+# What the cached TORCS runs were driven with; a cache with other settings is measured again.
+SETTINGS = (f"safe {LAP_SAFE_KMH} brake at {BRAKE_AT_M} corner {CORNER_LEAD_M}/{CORNER_EXIT_M}"
+            f" lap from {LAP_FROM_M} max steps {MAX_STEPS} pedals /5 /10 steer SimpleDriver"
+            f" step {STEP_KMH} {STEP_STEER} {STEP_S} angle recorded")
 
 
-def axis_steer(groups):
-    """Steer along the track's axis: snakeoil3_gym's example gains (angle * 10 / pi, - 0.1
-    trackPos), in SCR's signs (+ left)."""
-    return max(-1.0, min(1.0, groups["angle"][0] * 10 / math.pi - 0.1 * groups["trackPos"][0]))
+# ---- The controllers (the same for TORCS and ours) ----------------------------------------------
+def simple_steer(g):
+    """SCR's SimpleDriver: toward the axis, (angle - trackPos / 2) / steer lock, + left."""
+    return max(-1.0, min(1.0, (g["angle"][0] - 0.5 * g["trackPos"][0]) / STEER_LOCK))
 
 
-def program(name, trace):
-    """The driver for a program; each step's (t, speedX, distRaced) goes into trace."""
-    phase = {"braking_from": None, "coasting_from": None}
+def hold_speed(g, target_kmh):
+    """[steer, accel, brake] toward target_kmh: pedals in proportion to the error."""
+    error = target_kmh - g["speedX"][0]
+    return [simple_steer(g), min(max(error / 5.0, 0.0), 1.0), min(max(-error / 10.0, 0.0), 1.0)]
 
-    def drive(groups):
-        t, v, d = len(trace) * DT, groups["speedX"][0], groups["distRaced"][0]
-        trace.append((t, v, d))
-        steer = axis_steer(groups)
+
+def corners(track, max_radius=12.2):
+    """{first segment's name: (start s, end s)} of each run of arcs of radius <= max_radius."""
+    found, s, first = {}, 0.0, None
+    for seg in track.segments:
+        length = sum(lg for lg, _ in seg.pieces())
+        first = (first or (seg.name, s)) if seg.kind != "str" and seg.radius <= max_radius \
+            else None
+        if first:
+            found[first[0]] = (first[1], s + length)
+        s += length
+    return found
+
+
+def distance_from_line(dist_from_start, dist_raced):
+    """s from the line (m), laps counted, from SCR's readings: distRaced counts from the grid,
+    just behind the line (TORCS's, 10 m) or on it (ours)."""
+    return dist_from_start + TRACK.length * round((dist_raced - dist_from_start) / TRACK.length)
+
+
+def program(name, arg, actor=None):
+    """decide(groups, t) -> [steer, accel, brake], or None to stop, for one program."""
+    length = TRACK.length
+    phase = {}                     # "t": when braking (or coasting) began
+
+    def brake_to_rest(g, t):
+        phase.setdefault("t", t)
+        stopped = g["speedX"][0] < 1.0 or t - phase["t"] > 15.0
+        return None if stopped else [simple_steer(g), 0.0, 1.0]
+
+    def decide(g, t):
+        d, v = distance_from_line(g["distFromStart"][0], g["distRaced"][0]), g["speedX"][0]
         if name == "launch":
-            if t < 6.0:
-                return steer, 1.0, 0.0
-            phase["braking_from"] = phase["braking_from"] or (t, d)
-            return None if v < 1.0 or t > 16.0 else (steer, 0.0, 1.0)
-        if phase["coasting_from"] is None and v < 100.0:
-            return steer, 1.0, 0.0
-        phase["coasting_from"] = phase["coasting_from"] or t
-        return None if t - phase["coasting_from"] > 3.0 else (steer, 0.0, 0.0)
-    return drive, phase
+            return [simple_steer(g), 1.0, 0.0] if t < 6.0 else brake_to_rest(g, t)
+        if name in ("brake100", "coast"):
+            if "t" not in phase and v < 100.0:
+                return [simple_steer(g), 1.0, 0.0]
+            if name == "brake100":
+                return brake_to_rest(g, t)
+            phase.setdefault("t", t)
+            return None if t - phase["t"] > 3.0 else [simple_steer(g), 0.0, 0.0]
+        if name == "flying":
+            if d > length + BRAKE_AT_M or "t" in phase:
+                return brake_to_rest(g, t)
+            on_straight = d > length - STRAIGHT_M
+            return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
+        if name == "steer":                   # up to speed on the axis, then a fixed steer
+            v_test, steer = arg
+            if "t" not in phase and v < v_test:
+                return [simple_steer(g), 1.0, 0.0]
+            phase.setdefault("t", t)
+            held = t - phase["t"] >= STEP_S - 1e-9
+            return None if held else [steer] + hold_speed(g, v_test)[1:]
+        if name == "corner":
+            (start, end), v_test = arg
+            if abs(g["trackPos"][0]) > 1.0 or d > end + CORNER_EXIT_M:
+                return None
+            return hold_speed(g, v_test if d > start - CORNER_LEAD_M else LAP_SAFE_KMH)
+        if name == "lap":
+            off, done = abs(g["trackPos"][0]) > 1.0, d > length + LAP_FROM_M + 10.0
+            return None if off or done else hold_speed(g, arg)
+        off = abs(g["trackPos"][0]) > 1.0      # TORCS's walls would hold a car that left it
+        return None if off or d > 2 * length + 20.0 else actor(g)          # "actor"
+    return decide
 
 
-def on_torcs(name, prefix, run_sh):
-    started = subprocess.run(["bash", str(run_sh), str(prefix), f"/tmp/real_torcs_{name}.log"],
-                             capture_output=True, text=True)
-    if started.returncode != 0:
-        raise SystemExit(f"TORCS did not start: {started.stderr.strip() or started.stdout}")
-    pid = int(started.stdout.split()[-1])
+# ---- Running a program in TORCS and in ours -----------------------------------------------------
+def write_race(prefix, module, idx, laps=3):
+    """TORCS's quick race: Aalborg, one car (a robot's module and driver index), laps."""
+    (prefix / TORCS_RACE).write_text(RACE_XML.format(module=module, idx=idx, laps=laps))
+
+
+@contextlib.contextmanager
+def torcs_running(prefix, log_path, wait_for=None):
+    """TORCS in text mode, in its own process group, killed with it on the way out; waits
+    until its log shows wait_for."""
+    home = prefix / "home"
+    with open(log_path, "w") as log:                  # stdbuf: the log line by line
+        proc = subprocess.Popen(["stdbuf", "-oL", str(prefix / "bin" / "torcs"), "-T",
+                                 "-nofuel", "-nolaptime"], cwd=home, stdout=log,
+                                env={**os.environ, "HOME": str(home)},
+                                stderr=subprocess.STDOUT, start_new_session=True)
     try:
-        return run(name, "localhost", 3101)
+        for _ in range(100):
+            if wait_for is None or wait_for in Path(log_path).read_text():
+                break
+            if proc.poll() is not None:
+                raise SystemExit(f"TORCS stopped before its scr_server car was ready: see "
+                                 f"{log_path}")
+            time.sleep(0.1)
+        else:
+            raise SystemExit(f"TORCS's scr_server did not start within 10 s: see {log_path}")
+        yield proc
     finally:
-        subprocess.run(["kill", str(pid)])
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
-def on_ours(name):
-    server = scr.ScrServer(port=0, host="127.0.0.1", laps=1, timeout_s=30.0, log=lambda _: None)
-    serving = threading.Thread(target=lambda: server.serve(1), daemon=True)
-    serving.start()
+def serve_until_closed(server):
     try:
-        return run(name, "127.0.0.1", server.port)
+        server.serve(1)
+    except OSError:             # its socket closed under it: the program ended
+        pass
+
+
+def run(where, decide, prefix=None):
+    """Drive decide in TORCS or ours; one sample per message: t, speedX, distRaced,
+    distFromStart, trackPos, lastLapTime, the accel and brake answered, angle."""
+    record = []
+
+    def driver(g):
+        t = len(record) * DT
+        action = decide(g, t)
+        record.append([round(t, 1)] + [round(g[k][0], 4) for k in (
+            "speedX", "distRaced", "distFromStart", "trackPos", "lastLapTime")]
+            + ([round(x, 4) for x in action[1:]] if action else [0.0, 0.0])
+            + [round(g["angle"][0], 4)])
+        return action
+
+    def drive(host, port):
+        client = scr.ScrClient(driver, host, port, connect_s=10.0, max_steps=MAX_STEPS,
+                               log=lambda _: None)
+        try:
+            client.drive()
+        finally:
+            client.close()
+
+    if where == "TORCS":
+        write_race(prefix, "scr_server", 0)
+        with torcs_running(prefix, "/tmp/real_torcs.log", "Waiting for request"):
+            drive("localhost", TORCS_PORT)
+        return record
+    server = scr.ScrServer(port=0, host="127.0.0.1", laps=3, timeout_s=1.0, log=lambda _: None)
+    threading.Thread(target=serve_until_closed, args=(server,), daemon=True).start()
+    try:
+        drive("127.0.0.1", server.port)
     finally:
         server.close()
+    return record
 
 
-def run(name, host, port):
-    trace = []
-    driver, phase = program(name, trace)
-    client = scr.ScrClient(driver, host, port, connect_s=10.0, log=lambda _: None)
-    try:
-        client.drive()
-    finally:
-        client.close()
-    return trace, phase
+def robot_laps(prefix, module, idx):
+    """Each race's lap times (s) of one robot alone on Aalborg over 3 laps, from TORCS's log."""
+    log = Path("/tmp/real_torcs_robot.log")
+    races = []
+    for _ in range(ROBOT_RACES):
+        write_race(prefix, module, idx)
+        with torcs_running(prefix, log) as proc, contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=120)
+        races.append([float(x) for x in re.findall(r"^lap \d+: ([\d.]+)", log.read_text(), re.M)])
+    return races
 
 
-def at_seconds(trace, seconds):
-    return [next((v for t, v, _ in trace if t >= s - 1e-9), float("nan")) for s in seconds]
+# ---- Measurements ---------------------------------------------------------------------------------
+def measure(where, runs, actor, prefix=None, save=lambda: None):
+    """Every program's record, from runs {key: record} or driven (and added to runs when
+    prefix or where is ours); the corners' highest speeds, bisected. Returns
+    (records by program, {corner: km/h, or None if LAP_SAFE_KMH already fails})."""
+    def get(key, name, arg=None):
+        if key not in runs:
+            if where == "TORCS" and prefix is None:
+                raise SystemExit(f"TORCS's '{key}' run is not in the cache: pass --torcs "
+                                 f"PREFIX to measure it")
+            runs[key] = run(where, program(name, arg, actor), prefix)
+            save()
+        return runs[key]
+
+    records = {name: get(name, name) for name in ("launch", "brake100", "flying", "coast")}
+    records.update({f"lap {v:.0f}": get(f"lap {v:.0f}", "lap", v) for v in LAP_TARGETS_KMH})
+    records.update({f"steer {v:.0f}": get(f"steer {v:.0f}", "steer", (v, STEP_STEER))
+                    for v in STEP_KMH})
+    records["actor"] = get(f"actor {actor.digest}", "actor")
+    top = {}
+    for corner, window in corners(TRACK).items():
+        def passes(v):
+            end = get(f"corner {corner} {v:.2f}", "corner", (window, v))[-1]
+            return abs(end[4]) <= 1.0 and distance_from_line(end[3], end[2]) > window[1] + \
+                CORNER_EXIT_M - 1.0
+        low, high, halvings = BISECT
+        if not passes(low):
+            top[corner] = None
+            continue
+        for _ in range(halvings):
+            v = 0.5 * (low + high)
+            low, high = (v, high) if passes(v) else (low, v)
+        top[corner] = low
+    return records, top
+
+
+def speed_at(record, t):
+    return next((r[1] for r in record if r[0] >= t - 1e-9), float("nan"))
+
+
+def last_run_start(record, holds):
+    """The first sample of the run at the record's end in which holds(sample) is true (the
+    last sample, where the program stopped, has no pedals and is not tested)."""
+    k = len(record) - 1
+    while k > 0 and holds(record[k - 1]):
+        k -= 1
+    return record[k]
+
+
+def braking(record):
+    """(speed km/h, metres, seconds) from the first full-brake sample of the final stop."""
+    first = last_run_start(record, lambda r: r[7] == 1.0 and r[6] == 0.0)
+    return first[1], record[-1][2] - first[2], record[-1][0] - first[0]
+
+
+def coast_loss(record):
+    """km/h lost per second with neither pedal, at the record's end."""
+    first = last_run_start(record, lambda r: r[6] == 0.0 and r[7] == 0.0)
+    return (first[1] - record[-1][1]) / (record[-1][0] - first[0])
+
+
+def heading_change(record, v_kmh):
+    """rad the heading turned (toward the left) in the steer program's STEP_S of fixed steer,
+    from the first sample at v_kmh to the last."""
+    first = next(r for r in record if r[1] >= v_kmh)
+    return first[8] - record[-1][8]      # SCR's angle is the track's heading minus the car's
+
+
+def time_between(record, s_from, s_to):
+    """Seconds from passing s_from to passing s_to (m from the line), interpolated."""
+    s = [distance_from_line(r[3], r[2]) for r in record]
+
+    def passing(target):
+        k = next((k for k in range(1, len(s)) if s[k] >= target > s[k - 1]), None)
+        return None if k is None else record[k - 1][0] + DT * (target - s[k - 1]) / (s[k] - s[k - 1])
+    start, end = passing(s_from), passing(s_to)
+    return None if start is None or end is None else end - start
+
+
+def lap_times(record):
+    times = []
+    for r in record:
+        if r[5] > 0 and (not times or r[5] != times[-1]):
+            times.append(r[5])
+    return times
+
+
+def off_track_at(record):
+    return next((distance_from_line(r[3], r[2]) for r in record if abs(r[4]) > 1.0), None)
+
+
+def widest_in(record, window):
+    """The largest |trackPos| between the window's ends (m from the line)."""
+    return max(abs(r[4]) for r in record if window[0] <= distance_from_line(r[3], r[2]) <= window[1])
+
+
+def report(results, robots):
+    """Prints both sims' figures side by side, and ours against TORCS where they compare."""
+    (torcs, torcs_top), (ours, ours_top) = results["TORCS"], results["ours"]
+    print(f"\n{'':44s}{'TORCS':>26s}{'ours':>26s}   ours vs TORCS")
+
+    def row(label, measured, text=lambda x: f"{x:.1f}"):
+        t, o = measured
+        compare = f"   {o / t - 1:+.1%}" if isinstance(t, float) and isinstance(o, float) else ""
+        print(f"{label:44s}{text(t):>26s}{text(o):>26s}{compare}")
+
+    for t in (1, 2, 4, 6):
+        row(f"launch: speedX at {t} s (km/h)", [speed_at(r["launch"], t) for r in (torcs, ours)])
+    for name, label in (("launch", "full brake from 6 s of launch (m)"),
+                        ("brake100", "full brake from 100 km/h (m)"),
+                        ("flying", "full brake, the flying lap's straight (m)")):
+        stops = [braking(r[name]) for r in (torcs, ours)]
+        row(label, [stop[1] for stop in stops])
+        row("   from km/h, in s", [f"{stop[0]:.0f} km/h, {stop[2]:.1f} s" for stop in stops],
+            str)
+    row("coast from 100 km/h (km/h lost per s)", [coast_loss(r["coast"]) for r in (torcs, ours)],
+        lambda x: f"{x:.2f}")
+    for corner, (start, _) in corners(TRACK).items():
+        row(f"corner {corner} at {start:.0f} m: top constant km/h",
+            [top[corner] for top in (torcs_top, ours_top)],
+            lambda x: "fails at 40" if x is None else f"{x:.1f}")
+    for v in STEP_KMH:
+        row(f"steer {STEP_STEER} for {STEP_S:.0f} s at {v:.0f} km/h: heading turns (rad)",
+            [heading_change(r[f"steer {v:.0f}"], v) for r in (torcs, ours)],
+            lambda x: f"{x:.3f}")
+    row("lap at 40 km/h: widest |trackPos|, corner 20",
+        [widest_in(r["lap 40"], corners(TRACK)["20"]) for r in (torcs, ours)],
+        lambda x: f"{x:.2f}")
+    for v in LAP_TARGETS_KMH:
+        def lap(rec):
+            off = off_track_at(rec)
+            return f"off at {off:.0f} m" if off is not None else time_between(
+                rec, LAP_FROM_M, TRACK.length + LAP_FROM_M)
+        row(f"lap at {v:.0f} km/h, {LAP_FROM_M:.0f} m to {LAP_FROM_M:.0f} m (s)",
+            [lap(r[f"lap {v:.0f}"]) for r in (torcs, ours)],
+            lambda x: x if isinstance(x, str) else f"{x:.1f}")
+    for k in (0, 1):
+        laps = [lap_times(r["actor"]) for r in (torcs, ours)]
+        row(f"actor: lap {k + 1} (s, SCR's lastLapTime)",
+            [lt[k] if len(lt) > k else None for lt in laps],
+            lambda x: "-" if x is None else f"{x:.2f}")
+    row("actor: off the track at (m from the line)", [off_track_at(r["actor"])
+                                                       for r in (torcs, ours)],
+        lambda x: "stays on" if x is None else f"{x:.0f}")
+    if robots:
+        print(f"\nTORCS's robots alone on Aalborg, {ROBOT_RACES} races of 3 laps each (s):")
+        for name, races in robots.items():
+            third = [race[2] for race in races if len(race) == 3]
+            if not third:
+                print(f"  {name:10s} did not finish 3 laps")
+                continue
+            print(f"  {name:10s} lap 3: median {statistics.median(third):.1f} ({min(third):.1f}"
+                  f"-{max(third):.1f}); best lap {min(t for race in races for t in race):.1f}")
+
+
+def figure(records, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (launch, flying, actor) = plt.subplots(1, 3, figsize=(15, 4.2))
+    for (who, r), colour in zip(records.items(), ("black", "tab:red")):
+        launch.plot([x[0] for x in r["launch"]], [x[1] for x in r["launch"]], color=colour,
+                    label=who)
+        straight = [(distance_from_line(x[3], x[2]) - TRACK.length, x[1]) for x in r["flying"]]
+        straight = [(d, v) for d, v in straight if d > -STRAIGHT_M - 30]
+        flying.plot(*zip(*straight), color=colour, label=who)
+        actor.plot([distance_from_line(x[3], x[2]) for x in r["actor"]],
+                   [x[1] for x in r["actor"]], color=colour, label=who)
+    launch.set(xlabel="time (s)", ylabel="speedX (km/h)",
+               title="Full throttle from rest for 6 s, then full brake")
+    flying.set(xlabel="metres past the line", ylabel="speedX (km/h)",
+               title=f"Flying lap: the longest straight, full brake {BRAKE_AT_M:.0f} m on")
+    actor.set(xlabel="metres from the line, 2 laps", ylabel="speedX (km/h)",
+              title="The actor (until it leaves the track)")
+    for ax in (launch, flying, actor):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    print(f"\nwrote {path}")
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--torcs", type=Path, required=True, help="PREFIX of a built TORCS")
-    parser.add_argument("--run-sh", type=Path, default=RUN_SH, help="the script that starts it")
+    parser.add_argument("--torcs", type=Path, help="PREFIX of a TORCS built with scr_server")
+    parser.add_argument("--fresh", action="store_true", help="measure TORCS again")
+    parser.add_argument("--cache", type=Path, default=ROOT / "results" / "real_torcs.json")
+    parser.add_argument("--actor", type=Path, default=ROOT / "results" / "actor_aalborg.pt")
+    parser.add_argument("--figure", type=Path, default=ROOT / "results" / "real_torcs.png")
     args = parser.parse_args()
-    if not (args.torcs / "bin" / "torcs").exists() or not args.run_sh.is_file():
-        raise SystemExit(f"no TORCS at {args.torcs} (bin/torcs) or no {args.run_sh}: build one "
-                         f"first (see the docstring)")
-    for name in ("launch", "coast"):
-        results = {"TORCS": on_torcs(name, args.torcs, args.run_sh), "ours": on_ours(name)}
-        seconds = range(1, 11 if name == "launch" else 8)
-        print(f"\n{name}: speedX (km/h) at t = {list(seconds)} s")
-        for who, (trace, phase) in results.items():
-            line = " ".join(f"{v:6.1f}" for v in at_seconds(trace, seconds))
-            if name == "launch" and phase["braking_from"]:
-                t0, d0 = phase["braking_from"]
-                t1, v1, d1 = trace[-1]
-                line += (f" | braking from {at_seconds(trace, [t0])[0]:.0f} km/h: "
-                         f"{d1 - d0:.1f} m, {t1 - t0:.1f} s (to {v1:.1f} km/h)")
-            print(f"  {who:6s} {line}")
+    if args.torcs is not None and not (args.torcs / "bin" / "torcs").exists():
+        raise SystemExit(f"no TORCS at {args.torcs} (no bin/torcs): build one first (see this "
+                         f"file's docstring)")
+    cache = json.loads(args.cache.read_text()) if args.cache.exists() and not args.fresh else {}
+    if cache.get("settings", SETTINGS) != SETTINGS:
+        if args.torcs is None:
+            raise SystemExit(f"{args.cache} was measured with other programs ({cache['settings']}"
+                             f", now {SETTINGS}): pass --torcs PREFIX to measure them again")
+        cache = {}
+    torcs, robots = cache.get("TORCS", {}), cache.get("robots", {})
+
+    def save():
+        tmp = args.cache.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"settings": SETTINGS, "TORCS": torcs, "robots": robots}))
+        tmp.replace(args.cache)
+
+    import torch
+    from ddpg import DDPG
+    torch.set_num_threads(1)
+    try:
+        actor = scr.actor_driver(DDPG.load_actor(args.actor))
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"real_torcs.py: {e}")
+    actor.digest = hashlib.sha256(args.actor.read_bytes()).hexdigest()[:12]   # its TORCS run
+    results = {"TORCS": measure("TORCS", torcs, actor, args.torcs, save)}
+    if args.torcs is not None:
+        for module, idx in ROBOTS:
+            if module not in robots:
+                robots[module] = robot_laps(args.torcs, module, idx)
+                save()
+        write_race(args.torcs, "scr_server", 0, 2)     # TORCS's race as run.sh starts it
+    results["ours"] = measure("ours", {}, actor)
+    report(results, robots)
+    figure({who: records for who, (records, _) in results.items()}, args.figure)
 
 
 if __name__ == "__main__":

@@ -95,8 +95,8 @@ def test_race_position_and_every_cars_laps():
         ahead = np.arange(0.0, 80.0, 5.0)
         kappa = np.abs(env.track.curvature_at(info["distFromStart"] + ahead))
         target = np.sqrt(12.0 / np.maximum(kappa, 1e-4) + 2 * 8.0 * ahead).min()
-        target = 0.0 if info["opponents"][16:20].min() < 10.0 + v else target
-        steer = 0.5 * (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK
+        target = 0.0 if info["opponents"][16:20].min() < 15.0 + 2 * v else target
+        steer = (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK   # SimpleDriver's
         _, _, terminated, truncated, info = env.step(
             [np.clip(steer, -1, 1), np.clip(0.5 * (target - v), 0, 1),
              np.clip(0.3 * (v - target), 0, 1)])
@@ -259,9 +259,12 @@ def test_speed_profiles_respect_the_grip_limit():
     kappa = np.abs(track.curvature_at(np.arange(table.shape[-1]) * E.PROFILE_DS))
     for k, skill in enumerate(E.SKILLS):
         v = table[k, E.N_LANES // 2]                       # the axis
-        grip = skill.grip * 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)
+        grip = skill.grip * 1.92 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)   # across, along:
         assert np.all(v ** 2 * kappa <= grip * (1 + 1e-9)) and v.max() <= skill.top_kmh / 3.6
-        brake = skill.brake * 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
+        # full lock turns the understeering car by tan(21 deg) / (2.64 (1 + (v / 14)^2)) at most
+        lock = math.tan(math.radians(21)) / (2.64 * (1 + (v / 14.0) ** 2))
+        assert np.all(kappa <= lock * (1 + 1e-9))
+        brake = skill.brake * 2.45 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
         assert np.all(v[:-1] ** 2 - v[1:] ** 2 <= 2 * E.PROFILE_DS * brake + 1e-9)
     assert np.all(np.diff(table[:, E.N_LANES // 2].mean(axis=1)) < 0)  # slower levels slower
 

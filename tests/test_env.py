@@ -54,14 +54,30 @@ def test_slow_car_drives_the_kinematic_circle(steer):
     a = np.column_stack([2 * xy, np.ones(len(xy))])
     cx, cy, c = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
     radius = math.sqrt(c + cx ** 2 + cy ** 2)
-    assert radius == pytest.approx(2.64 / math.tan(abs(steer) * math.radians(21)), rel=0.01)
+    # the understeering bicycle's circle: L (1 + (u / 14 m/s)^2) / tan(delta), at u = 2 m/s
+    wheelbase = 2.64 * (1 + (2.0 / 14.0) ** 2)
+    assert radius == pytest.approx(wheelbase / math.tan(abs(steer) * math.radians(21)), rel=0.005)
     assert math.copysign(1, car.yaw_rate) == math.copysign(1, steer)     # + steer turns left
 
 
-def test_grip_limit_is_a_circle_measured_from_the_motion():
-    # braking hard while steering at 30 m/s: the tyres are asked for both at once
+def test_understeer_widens_the_circle_with_speed():
+    # the same steer at 5 and 12 m/s, both below the grip: the kinematic circle, widened by
+    # 1 + (u / 14)^2 (the calibrated understeer), so the fast car's radius is 1.61 x the slow's
+    radii = []
+    for speed in (5.0, 12.0):
+        car = E.CarState(0.0, 0.0, 0.0, speed=speed)
+        for _ in range(200):
+            E.car_advance(car, 0.2, 0.0, 0.0, 0.02)
+            car.vx, car.vy = speed * math.cos(car.yaw), speed * math.sin(car.yaw)  # hold u
+        radii.append(speed / car.yaw_rate)
+    assert radii[1] / radii[0] == pytest.approx((1 + (12 / 14) ** 2) / (1 + (5 / 14) ** 2),
+                                                rel=1e-3)
+
+
+def test_grip_limit_is_an_ellipse_measured_from_the_motion():
+    # braking hard at full lock at 30 m/s: the tyres are asked for both at once
     car, dt = E.CarState(0.0, 0.0, 0.0, speed=30.0), 0.02
-    xy = substeps(car, 0.2, 0.0, 1.0, 40)
+    xy = substeps(car, 1.0, 0.0, 1.0, 40)
     v = np.diff(xy, axis=0) / dt                          # the rear axle's velocity
     drag = E.DRAG_PER_MASS * np.hypot(*v[:-1].T)[:, None] * v[:-1]
     a = (v[1:] - v[:-1]) / dt + drag                      # what the tyres gave
@@ -69,12 +85,11 @@ def test_grip_limit_is_a_circle_measured_from_the_motion():
     along = a[:, 0] * np.cos(heading) + a[:, 1] * np.sin(heading)
     across = -a[:, 0] * np.sin(heading) + a[:, 1] * np.cos(heading)
     speed = np.hypot(*v[:-1].T)
-    limit = 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * speed ** 2)   # mu (g + D v^2), downforce D
-    use = np.hypot(along, across) / limit
+    weight = 9.81 + E.DOWNFORCE_PER_MASS * speed ** 2      # (g + D v^2), downforce D
+    use = np.hypot(along / (2.45 * weight), across / (1.92 * weight))   # the calibrated mu's
     assert use.max() <= 1.0 + 1e-3 and use.max() >= 0.99
-    both = (np.abs(along) > 0.5 * limit) & (np.abs(across) > 0.5 * limit) & (use > 0.99)
-    assert both.any()                 # at the limit with both components large: not a box
-    assert (np.abs(along) + np.abs(across))[both].max() > 1.3 * limit[both].min()
+    both = (np.abs(along) > 0.5 * 2.45 * weight) & (np.abs(across) > 0.5 * 1.92 * weight)
+    assert (both & (use > 0.99)).any()          # at the limit with both large: not a box
 
 
 def test_launch_and_braking_stop():
@@ -87,22 +102,25 @@ def test_launch_and_braking_stop():
             hundred = t
     assert 3.5 < hundred < 6.0                            # 0-100 km/h (the old code: 4.5 s)
     assert car.gear == 6 and 180 < car.vx * 3.6 < 320
-    # from 100 km/h on full brake: at most v^2 / (2 mu g) = 24.6 m (downforce and drag help)
-    car = E.CarState(0.0, 0.0, 0.0, speed=100 / 3.6)
+    # from 100 km/h on full brake: at most v^2 / (2 mu g) = 16.1 m with the braking mu 2.45
+    # (downforce and drag help), at least v^2 / (2 (mu (g + D v^2) + drag)) = 13.2 m
+    v = 100 / 3.6
+    car = E.CarState(0.0, 0.0, 0.0, speed=v)
     xy = substeps(car, 0.0, 0.0, 1.0, 300)
     assert car.vx == 0.0 and car.vy == 0.0
-    assert 20.0 < xy[-1, 0] < (100 / 3.6) ** 2 / (2 * 1.6 * 9.81)
+    most = 2.45 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2) + E.DRAG_PER_MASS * v ** 2
+    assert v ** 2 / (2 * most) < xy[-1, 0] - xy[0, 0] < v ** 2 / (2 * 2.45 * 9.81)
 
 
-def test_fast_car_at_full_lock_slides_and_slow_car_does_not():
+def test_fast_car_braking_at_full_lock_slides_and_slow_car_does_not():
     fast, slow = E.CarState(0.0, 0.0, 0.0, 30.0), E.CarState(0.0, 0.0, 0.0, 8.0)
     slip = {id(fast): 0.0, id(slow): 0.0}
     for _ in range(50):
-        for car, steer in ((fast, 1.0), (slow, 0.25)):
-            E.car_advance(car, steer, 0.2, 0.0, 0.02)
+        for car, steer, brake in ((fast, 1.0, 1.0), (slow, 0.25, 0.0)):
+            E.car_advance(car, steer, 0.2, brake, 0.02)
             w = -car.vx * math.sin(car.yaw) + car.vy * math.cos(car.yaw)   # rear-axle slip
             slip[id(car)] = max(slip[id(car)], abs(w))
-    assert slip[id(fast)] > 5.0 and slip[id(slow)] < 1e-9
+    assert slip[id(fast)] > 0.5 and slip[id(slow)] < 1e-9
     assert E.car_readings(slow, 0.25)[1] == pytest.approx(slow.yaw_rate * E.CG_TO_REAR)
 
 
@@ -125,7 +143,7 @@ def test_gearbox_engine_and_wheels():
         assert all(i["speedX"] >= up - 12 for i in infos if i["gear"] == k)
     for info in infos[10:]:
         v = info["speedX"] / 3.6
-        assert E.IDLE_RPM <= info["rpm"] <= E.REV_MAX
+        assert E.IDLE_RPM <= info["rpm"] * 60 / (2 * math.pi * 10) <= E.REV_MAX   # SCR's rpm
         assert info["wheelSpinVel"][:2] * E.WHEEL_RADIUS_FRONT == pytest.approx([v, v])
         assert np.all(info["wheelSpinVel"][2:] * E.WHEEL_RADIUS_REAR >= v - 1e-9)
         assert info["speedZ"] == 0.0
@@ -187,7 +205,8 @@ def test_start_state_and_sign_conventions():
     obs, info = env.reset(seed=0)
     assert info["trackPos"] == pytest.approx(0, abs=1e-9) and info["angle"] == pytest.approx(0)
     assert info["speedX"] == 0.0 and info["distRaced"] == 0.0 and info["lap"] == 0
-    assert info["gear"] == 1 and info["rpm"] == E.IDLE_RPM and info["damage"] == 0.0
+    # SCR's rpm: 10 x the engine's rad/s, at tickover 900 rpm = 94.25 rad/s
+    assert info["gear"] == 1 and info["rpm"] == pytest.approx(942.478) and info["damage"] == 0.0
     assert info["racePos"] == 1 and info["opponents"].tolist() == [200.0] * 36
     # on the axis of the start straight (10 m wide) the 45-degree rays see 5 / sin 45
     assert info["track"][[0, 18]] == pytest.approx([5 / math.sin(math.radians(45))] * 2, abs=1e-3)
@@ -333,7 +352,7 @@ def centreline_driver(info, track):
     k = np.abs(track.curvature_at(info["distFromStart"] + ahead))
     v_ok = np.sqrt(12.0 / np.maximum(k, 1e-4) + 2 * 8.0 * ahead).min()
     v = info["speedX"] / 3.6
-    steer = 0.5 * (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK
+    steer = (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK     # SCR's SimpleDriver
     return [float(np.clip(steer, -1, 1)), float(np.clip(0.5 * (v_ok - v), 0, 1)),
             float(np.clip(0.3 * (v - v_ok), 0, 1))]
 

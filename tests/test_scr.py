@@ -76,8 +76,8 @@ def test_observation_scales_as_the_reference():
     assert obs[1] == pytest.approx(7.07107 / 200) and obs[19] == pytest.approx(6.5 / 200)
     assert obs[20] == pytest.approx(-0.333338)
     assert obs[22] == pytest.approx(0.00231934 / 300) and obs[23] == pytest.approx(-0.0123 / 300)
-    # SCR's rpm is 10 x the engine's rad/s: 942.478 is 94.2478 rad/s, i.e. 900 rpm
-    assert obs[28] == pytest.approx(900.0 / 10000, rel=1e-5)
+    # the reference divides SCR's rpm (10 x the engine's rad/s, 900 rpm here) by 10000
+    assert obs[28] == pytest.approx(942.478 / 10000, rel=1e-6)
 
 
 def test_writer_writes_as_cpp_ostream():
@@ -200,14 +200,14 @@ def test_server_observes_as_the_environment(server):
     assert peer.receive() == "***identified***\0"
     env = E.TorcsEnv(mode="compete")
     obs, info = env.reset(seed=4)
-    actions = [(0.0, 1.0, 0.0)] * 15 + [(0.05, 0.5, 0.0)] * 5 + [(-0.05, 0.0, 0.25)] * 5
+    actions = [(0.0, 1.0, 0.0)] * 15 + [(0.2, 0.5, 0.0)] * 5 + [(-0.1, 0.0, 0.25)] * 5
     for steer, accel, brake in actions:
         g = peer.sensors()
         assert list(g) == ORDER
         np.testing.assert_allclose(scr.observation(g), obs, rtol=2e-5, atol=1e-6)
         assert g["gear"][0] == info["gear"] and g["racePos"][0] == info["racePos"]
         np.testing.assert_allclose(g["opponents"], info["opponents"], rtol=1e-5)
-        assert g["rpm"][0] == pytest.approx(info["rpm"] * 2 * math.pi / 60 * 10, rel=1e-5)
+        assert g["rpm"][0] == pytest.approx(info["rpm"], rel=1e-5)      # SCR's, both
         assert g["distRaced"][0] == pytest.approx(info["distRaced"], abs=1e-3)
         assert g["totalDistFromStart"][0] == pytest.approx(info["race_distances"][0], abs=1e-2)
         peer.send(scr.format_action(steer, accel, brake, 1))
