@@ -95,7 +95,7 @@ def test_race_position_and_every_cars_laps():
         ahead = np.arange(0.0, 80.0, 5.0)
         kappa = np.abs(env.track.curvature_at(info["distFromStart"] + ahead))
         target = np.sqrt(12.0 / np.maximum(kappa, 1e-4) + 2 * 8.0 * ahead).min()
-        target = 0.0 if info["opponents"][16:20].min() < 15.0 + 2 * v else target
+        target = 0.0 if info["opponents"][16:20].min() < 20.0 + 3 * v else target
         steer = (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK   # SimpleDriver's
         _, _, terminated, truncated, info = env.step(
             [np.clip(steer, -1, 1), np.clip(0.5 * (target - v), 0, 1),
@@ -192,7 +192,7 @@ def test_contact_pushes_apart_damages_both_and_counts_one_collision():
 def test_no_two_cars_overlap_when_ours_rams_the_field():
     env = compete()
     _, info = env.reset(seed=5)
-    collisions = 0
+    collisions = damage = 0
     for _ in range(250):
         x, y, yaw = info["pose"]                           # aim at the nearest car ahead
         rel = [(math.hypot(px - x, py - y), math.remainder(math.atan2(py - y, px - x) - yaw,
@@ -204,10 +204,10 @@ def test_no_two_cars_overlap_when_ours_rams_the_field():
         _, _, terminated, truncated, info = env.step([np.clip(2 * aim / E.STEER_LOCK, -1, 1),
                                                       1.0, 0.0])
         assert_no_overlap(info)
-        collisions = max(collisions, info["collisions"])
+        collisions, damage = max(collisions, info["collisions"]), max(damage, info["damage"])
         if terminated or truncated:
             _, info = env.reset()
-    assert collisions > 0 and env._damage.sum() > 0        # the check was exercised
+    assert collisions > 0 and damage > 0                   # the check was exercised
 
 
 # --- the scripted drivers ----------------------------------------------------------------------------
