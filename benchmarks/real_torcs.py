@@ -254,7 +254,7 @@ def robot_laps(prefix, module, idx):
     return races
 
 
-# ---- Measurements ---------------------------------------------------------------------------------
+# ---- Measurements -------------------------------------------------------------------------------
 def measure(where, runs, actor, prefix=None, save=lambda: None):
     """Every program's record, from runs {key: record} or driven (and added to runs when
     prefix or where is ours); the corners' highest speeds, bisected. Returns
@@ -328,7 +328,9 @@ def time_between(record, s_from, s_to):
 
     def passing(target):
         k = next((k for k in range(1, len(s)) if s[k] >= target > s[k - 1]), None)
-        return None if k is None else record[k - 1][0] + DT * (target - s[k - 1]) / (s[k] - s[k - 1])
+        if k is None:
+            return None
+        return record[k - 1][0] + DT * (target - s[k - 1]) / (s[k] - s[k - 1])
     start, end = passing(s_from), passing(s_to)
     return None if start is None or end is None else end - start
 
@@ -347,7 +349,8 @@ def off_track_at(record):
 
 def widest_in(record, window):
     """The largest |trackPos| between the window's ends (m from the line)."""
-    return max(abs(r[4]) for r in record if window[0] <= distance_from_line(r[3], r[2]) <= window[1])
+    return max(abs(r[4]) for r in record
+               if window[0] <= distance_from_line(r[3], r[2]) <= window[1])
 
 
 def report(results, robots):
