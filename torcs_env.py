@@ -409,8 +409,8 @@ GRIP_ACROSS = 1.92                          # TYRE_MU x 1.2
 # x friction, 1.54.
 GRIP_SPINNING = 1.58
 # CALIBRATED: understeer. The heading turns at u tan(delta) / (L (1 + (u / UNDERSTEER_MS)^2)),
-# a car's steady-state response (the kinematic bicycle's at low speed): TORCS's car needs more
-# steer the faster it goes.
+# a car's steady-state response (the kinematic bicycle's at low speed), fitted to TORCS's corner
+# speeds; for a small steer at speed TORCS's car turns more than this (README: Transfer).
 UNDERSTEER_MS = 14.0
 # Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
