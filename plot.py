@@ -194,6 +194,16 @@ def claims(track, alone, race):
                    overtakes_elsewhere=int((~after & ~in_corner).sum()))
     return out
 
+def print_quarters(episodes):
+    """§4.2's curves rise and level off: Figure 5's speed, reward per step and variance of the
+    distance from the centre, each averaged over the run's four quarters of episodes."""
+    quarters = np.array_split(np.arange(len(episodes["episode"])), 4)
+    for col, label in (("mean_speed_kmh", "mean speed (km/h)"),
+                       ("mean_step_reward", "mean reward per step"),
+                       ("var_dist_from_center_m2", "variance of the distance from the centre")):
+        means = ", ".join(f"{episodes[col][q].mean():.2f}" for q in quarters)
+        print(f"  {label}, by quarters of the episodes: {means}")
+
 def print_claims(c, where, hold_s):
     print(f"§4.2's claims, measured on {where}:")
     if "throttle_before_corners" in c:
@@ -310,6 +320,8 @@ def main(argv=None):
         written += ["fig4_overtake.png", "race.gif"]
     print(f"wrote to {first['dir']}: {', '.join(written)}")
     print_claims(claims(track, first["alone"], first["race"]), first["dir"], hold_s)
+    if first["episodes"] is not None and len(first["episodes"]["episode"]) >= 4:
+        print_quarters(first["episodes"])
 
 if __name__ == "__main__":
     main(sys.argv[1:])

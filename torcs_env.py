@@ -400,18 +400,31 @@ CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the 
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
 TYRE_MU = 1.6                               # Wheels: mu
-# The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking), and
-# across it (cornering) mu x Aalborg's asphalt friction (aalborg.xml, asphalt-aa-bw1: 1.2), as
-# TORCS multiplies them. CALIBRATED: TORCS's car stops harder, at about 2.7 g.
-GRIP_ALONG = 2.45
-GRIP_ACROSS = 1.92                          # TYRE_MU x 1.2
+# The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking) and
+# across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
+# asphalt-aa-bw1: 1.2): 1.92. CALIBRATED (stops, corners, step steers): the peaks below, and
+# past the ellipse a sliding tyre keeps SLIDING_GRIP of them (Wheels: dynamic friction 80%).
+GRIP_ALONG = 3.06
+GRIP_ACROSS = 1.6
+SLIDING_GRIP = 0.8
 # CALIBRATED (launch): a spinning tyre's drive; near its dynamic friction (Wheels: 80%) of mu
 # x friction, 1.54.
 GRIP_SPINNING = 1.58
-# CALIBRATED: understeer. The heading turns at u tan(delta) / (L (1 + (u / UNDERSTEER_MS)^2)),
-# a car's steady-state response (the kinematic bicycle's at low speed), fitted to TORCS's corner
-# speeds; for a small steer at speed TORCS's car turns more than this (README: Transfer).
-UNDERSTEER_MS = 14.0
+# CALIBRATED (step steers of 0.1 to full lock, 45-120 km/h, six pedal settings; small steers at
+# 125 km/h): how TORCS's car answers the steering (car_advance, step 3). Understeer: the heading
+# turns at u tan(delta) / (L (1 + (1 + POWER_UNDERSTEER accel) (u / UNDERSTEER_MS)^2)), more
+# under power (Rear Differential: limited slip, locking as it drives). The front tyres' limit:
+# YAW_LIMIT_RAD_S, over 1 + YAW_LIMIT_POWER_S_PER_M accel u under power; braked, the front
+# tyres lose it as 1 - (brake / lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower
+# against an open one. The rear tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate),
+# reached with a lag of REAR_SLIP_LAG_S, so that above 27 m/s the CG's speedY points out of the
+# turn, as TORCS's does.
+UNDERSTEER_MS = 90.0
+POWER_UNDERSTEER = 1.7
+YAW_LIMIT_RAD_S = 1.3
+YAW_LIMIT_POWER_S_PER_M = 0.03
+FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
+REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.25
 # Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
 WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
@@ -433,8 +446,9 @@ DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
 LAUNCH_RPM = 4000.0
 # Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
-# about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS).
-BRAKE_DECEL = 43.0
+# about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS). CALIBRATED
+# (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2 would.
+BRAKE_DECEL = 35.0
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
 # Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
 # A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
@@ -458,14 +472,16 @@ SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's ra
 class CarState:
     """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
     the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
-    anticlockwise from +x) and yaw_rate; wheelspin is the drive the rear tyres could not pass
-    on, a_limit the last substep's cornering limit (m/s^2)."""
-    __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear", "rpm", "wheelspin", "a_limit")
+    anticlockwise from +x) and yaw_rate; rear_slip the rear axle's modelled sideways slip (m/s,
+    to the left), wheelspin the drive the rear tyres could not pass on, a_limit the last
+    substep's cornering limit (m/s^2)."""
+    __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "rear_slip", "gear", "rpm",
+                 "wheelspin", "a_limit")
 
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
         self.x, self.y = x_cg - CG_TO_REAR * math.cos(yaw), y_cg - CG_TO_REAR * math.sin(yaw)
-        self.yaw, self.yaw_rate = yaw, 0.0
+        self.yaw, self.yaw_rate, self.rear_slip = yaw, 0.0, 0.0
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
         self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
@@ -484,10 +500,35 @@ def automatic_gear(gear, u):
     return gear - 1 if u < DOWNSHIFT_MS[gear] else gear
 
 
-def effective_wheelbase(u):
+def effective_wheelbase(u, accel=0.0):
     """The wheelbase a kinematic bicycle would need to turn as the understeering car does at
-    speed u (m/s): its heading turns at u tan(delta) / effective_wheelbase(u)."""
-    return WHEELBASE * (1.0 + (u / UNDERSTEER_MS) ** 2)
+    speed u (m/s) and throttle accel: its heading turns at u tan(delta) / effective_wheelbase."""
+    return WHEELBASE * (1.0 + (1.0 + POWER_UNDERSTEER * accel) * (u / UNDERSTEER_MS) ** 2)
+
+
+def yaw_limit(accel, brake, u):
+    """The fastest the heading can turn (rad/s) at speed u, the front tyres' limit: lower under
+    power, and as the brake nears the one that locks the front wheels."""
+    unlocked = np.maximum(1.0 - (brake / front_lock_brake(accel)) ** 2, 0.0)
+    return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
+
+
+def front_lock_brake(accel):
+    """The brake that locks the front wheels at throttle accel."""
+    return FRONT_LOCK_BRAKE + (FRONT_LOCK_BRAKE_AT_FULL_THROTTLE - FRONT_LOCK_BRAKE) * accel
+
+
+def full_lock_speed(curvature):
+    """The highest speed (m/s) at which full lock, pedals up, still turns the car on a line of
+    this curvature (1/m; an array): v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r =
+    v tan(lock) / effective_wheelbase(v), is a quadratic in v^2 (0 where even a crawl is too
+    fast)."""
+    k_sq = (WHEELBASE / math.tan(STEER_LOCK)) ** 2
+    a = k_sq / UNDERSTEER_MS ** 4
+    b = 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
+    with np.errstate(divide="ignore"):
+        c = k_sq - 1.0 / np.square(curvature)
+    return np.sqrt(np.maximum(-b + np.sqrt(b * b - 4.0 * a * c), 0.0) / (2.0 * a))
 
 
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
@@ -500,12 +541,14 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
        wheels, at most what the rear axle's share of the grip passes on (the rest spins them);
        brake, rolling drag and engine braking slow the car, never reverse it (with the
        throttle both act, as in TORCS: a firm brake wins).
-    3. The kinematic bicycle (the rear axle moves along the heading, which turns at
-       u' tan(delta) / effective_wheelbase(u), u' the speed after step 2: understeer) says
-       where the velocity should be after dt; the tyres must supply that acceleration. Beyond
-       the friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
-       (g + downforce / m)^2 they give the limit in its direction: the car slides, its
-       velocity lagging the heading (speedY != 0).
+    3. The kinematic bicycle (the rear axle moves along the heading, slipping REAR_SLIP_S2 r u'^2
+       outward; the heading turns at r = u' tan(delta) / effective_wheelbase(u, accel), u' the
+       speed after step 2: understeer; eased toward the front tyres' limit
+       r_max = yaw_limit(accel, brake, u) as r / sqrt(1 + (r / r_max)^2)) says where the
+       velocity should be after dt; the tyres must supply that acceleration. Beyond the
+       friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
+       (g + downforce / m)^2 they give SLIDING_GRIP of the limit in its direction: the car
+       slides, its velocity lagging the heading.
     4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
        steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
     """
@@ -529,14 +572,18 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     engine_brake = (1.0 - accel) * ENGINE_BRAKE_NM * rpm / REV_MAX * per_nm
     resist = (brake * BRAKE_DECEL + rolling * G + engine_brake) * dt
     u_target = u_free - min(max(u_free, -resist), resist)         # stops, never reverses
-    yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u)
+    yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u, accel)
+    r_max = yaw_limit(accel, brake, u)
+    yaw_rate = yaw_rate / math.sqrt(1.0 + (yaw_rate / r_max) ** 2) if r_max > 0.0 else 0.0
     yaw_kin = car.yaw + yaw_rate * dt
-    ax = (u_target * math.cos(yaw_kin) - vx) / dt
-    ay = (u_target * math.sin(yaw_kin) - vy) / dt
+    slip = -REAR_SLIP_S2 * yaw_rate * u_target * u_target        # the rear axle's, to the left
+    car.rear_slip += (slip - car.rear_slip) * min(dt / REAR_SLIP_LAG_S, 1.0)
+    ax = (u_target * math.cos(yaw_kin) - car.rear_slip * math.sin(yaw_kin) - vx) / dt
+    ay = (u_target * math.sin(yaw_kin) + car.rear_slip * math.cos(yaw_kin) - vy) / dt
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     use = math.hypot((ax * cos_yaw + ay * sin_yaw) / a_along,
                      (ay * cos_yaw - ax * sin_yaw) / a_across)       # 1 on the ellipse
-    scale = min(1.0, 1.0 / use) if use > 0.0 else 1.0
+    scale = 1.0 if use <= 1.0 else SLIDING_GRIP / use
     vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
     if scale < 1.0:
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt
@@ -544,7 +591,7 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     car.yaw, car.yaw_rate, car.vx, car.vy = car.yaw + yaw_rate * dt, yaw_rate, vx_new, vy_new
     car.x, car.y = car.x + vx_new * dt, car.y + vy_new * dt
     car.a_limit = a_across
-    return use * scale
+    return min(use, 1.0)
 
 
 def car_readings(car, steer):
@@ -661,20 +708,21 @@ class DriverSkill(NamedTuple):
     lane: int
 
 
-# Lap times alone on Aalborg (benchmarks/opponents.py): the three fastest as TORCS's robots with
-# this car lap real TORCS's Aalborg (benchmarks/real_torcs.py): pro as berniw, olethros and
-# bt's median, semi-pro as damned, amateur as inferno; the two slowest slower than any robot.
+# Lap times alone on Aalborg (benchmarks/opponents.py) from 93 to 111 s; TORCS's robots with this
+# car lap real TORCS's Aalborg in 86-92 s (benchmarks/real_torcs.py) on racing lines, which
+# these lane-keeping drivers do not take: pro is 2% slower than the slowest robot, inferno.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
-    DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 3),
-    DriverSkill("semi-pro", 0.90, 0.80, 250.0, 0.40, 3),
-    DriverSkill("amateur", 0.76, 0.60, 210.0, 0.50, 3),
-    DriverSkill("rookie", 0.62, 0.50, 180.0, 0.60, 1),
-    DriverSkill("novice", 0.50, 0.40, 150.0, 0.80, 2),
+    DriverSkill("pro", 0.85, 0.90, 330.0, 0.30, 3),
+    DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 3),
+    DriverSkill("amateur", 0.72, 0.55, 210.0, 0.50, 3),
+    DriverSkill("rookie", 0.65, 0.45, 180.0, 0.60, 1),
+    DriverSkill("novice", 0.55, 0.40, 150.0, 0.80, 2),
 )
 SKILL_NAMES = tuple(skill.name for skill in SKILLS)
 N_LANES = 5                  # lines across the track a driver chooses between
 LANE_EDGE_M = 1.6            # the outer lanes' distance from the edges (a car is 1.94 m wide)
 PROFILE_DS = 1.0             # m, resolution of the speed profiles
+PROFILE_AHEAD_M = 6.0        # m: a bin's corner speed is for the tightest curve this far on
 PURSUIT_M, PURSUIT_S = 5.0, 0.45    # pure pursuit of the lane's point this far (+ s x v) ahead
 # Traffic: cars within SIDE_M along the track are alongside (a lane change across them waits),
 # so is a faster car behind that would be there within MIRROR_S; cars within LOOK_M + LOOK_S x
@@ -684,6 +732,10 @@ PURSUIT_M, PURSUIT_S = 5.0, 0.45    # pure pursuit of the lane's point this far 
 SIDE_M, MIRROR_S, LOOK_M, LOOK_S = CAR_LENGTH + 2.0, 2.0, 30.0, 2.0
 FOLLOW_M, STOP_M, CLEAR_M, LANE_COST, STAY_M = 3.0, 6.0, 0.8, 4.0, 3.0
 THROTTLE_GAIN = 0.5          # throttle per m/s below the target speed
+# Braking, a driver leaves its front tyres the lane's turn with a margin: the turn at most
+# TURN_MARGIN of YAW_LIMIT_RAD_S; it steers for at most MAX_TURN_SHARE of the yaw limit its
+# pedals leave (beyond it no steer is enough).
+TURN_MARGIN, MAX_TURN_SHARE = 0.8, 0.95
 # Pulling out at CREEP_MS, full lock until turned ESCAPE_TURN; forced after STUCK_S s held up.
 # CORNER_AT_FULL_LOCK: the path (forward, sideways, m) of the near front corner as the car turns
 # by q: with the rear axle on a circle of radius R, a point a ahead of it and b to the side
@@ -703,32 +755,38 @@ def default_field(n):
 @functools.lru_cache(maxsize=4)
 def speed_profiles(track):
     """(lane offsets, speeds (m/s) of every skill on every lane every PROFILE_DS m: (levels,
-    lanes, bins)), once per track. A lane at offset d has curvature kappa / (1 - kappa d), its
-    corner speed grip mu (g + D v^2) = v^2 |kappa| (D: downforce), capped where full lock
-    turns the understeering car no tighter, and at the top speed; a
-    backward pass, twice round, lowers each bin to what braking at brake mu (g + D v^2) can
-    reach before the next."""
+    lanes, bins)), once per track. A lane at offset d has curvature kappa / (1 - kappa d); a
+    bin's speed is for the tightest curvature within PROFILE_AHEAD_M: grip mu (g + D v^2) =
+    v^2 |kappa| (D: downforce), at most full_lock_speed and the top speed. A backward pass,
+    twice round, lowers each bin to what braking can reach before the next: brake mu (g + D v^2)
+    of the grip the ellipse leaves beside the cornering, and no more than keeps the front tyres'
+    turn (the drivers' own brake cap)."""
     half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
     lanes = np.linspace(-half, half, N_LANES)
     n = int(math.ceil(track.length / PROFILE_DS))
     s = np.arange(n) * PROFILE_DS
-    kappa = track.curvature_at(np.stack((s, s + PROFILE_DS)))[:, None, :]       # bin ends
+    window = np.arange(0.0, PROFILE_AHEAD_M + PROFILE_DS, PROFILE_DS)[:, None]
+    kappa = track.curvature_at(s + window)[:, None, :]       # over the bin and what follows
     line = np.abs(kappa / (1.0 - kappa * lanes[:, None])).max(axis=0)          # (lanes, n)
     grip = np.array([k.grip for k in SKILLS])[:, None, None] * GRIP_ACROSS
     with np.errstate(divide="ignore"):
         v2 = np.where(line > grip * DOWNFORCE_PER_MASS,
                       grip * G / (line - grip * DOWNFORCE_PER_MASS), np.inf)
-    # and no faster than full lock turns the understeering car: tan(lock) / L_eff(v) >= line
-    with np.errstate(divide="ignore"):
-        v2 = np.minimum(v2, UNDERSTEER_MS ** 2 * np.maximum(
-            math.tan(STEER_LOCK) / (WHEELBASE * line) - 1.0, 0.0))
+    v2 = np.minimum(v2, full_lock_speed(line) ** 2)
     top = np.array([k.top_kmh / MS_TO_KMH for k in SKILLS])[:, None, None]
     v2 = np.minimum(v2, top ** 2).reshape(-1, n)
     decel = np.repeat([k.brake * GRIP_ALONG for k in SKILLS], N_LANES)
+    line = np.tile(line, (len(SKILLS), 1))
     for i in list(range(n - 1, -1, -1)) * 2:
         ahead = v2[:, (i + 1) % n]
-        v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * PROFILE_DS * decel * (
-            G + DOWNFORCE_PER_MASS * ahead))
+        # braking in a turn: what the ellipse leaves beside the cornering, and no harder than
+        # keeps the front tyres' turn (ScriptedDrivers.act's brake cap)
+        weight = G + DOWNFORCE_PER_MASS * ahead
+        across = ahead * line[:, i] / (GRIP_ACROSS * weight)
+        turning = 1.0 - np.sqrt(ahead) * line[:, i] / (TURN_MARGIN * YAW_LIMIT_RAD_S)
+        a = np.minimum(decel * weight * np.sqrt(np.maximum(1.0 - across ** 2, 0.0)),
+                       FRONT_LOCK_BRAKE * BRAKE_DECEL * np.maximum(turning, 0.0))
+        v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * PROFILE_DS * a)
     table = np.sqrt(v2).reshape(len(SKILLS), N_LANES, n)
     table.flags.writeable = False
     return lanes, table
@@ -745,9 +803,12 @@ class ScriptedDrivers:
        by Gipps's safe speed behind each car in its path (reacting for T and braking at b it
        stops within the gap plus the leader's stopping distance at the grip limit):
        v = -b T + sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2).
-    3. Controls: pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v ahead (from the rear
-       axle, steer = atan(2 L y / l^2) / lock); throttle for the speed deficit, brake for the
-       deceleration that reaches the target speed within the action.
+    3. Controls: throttle for the speed deficit, brake for the deceleration that reaches the
+       target speed within the action, but no harder than leaves the front tyres the lane's
+       turn with TURN_MARGIN; pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v ahead
+       (from the rear axle, curvature 2 y / l^2, no tighter than the ellipse leaves beside
+       the braking), steered through the front tyres' limit and the understeer (car_advance's
+       step 3 inverted).
     4. Stopped behind a stopped car with a lane clear of it, it pulls out at full lock at
        CREEP_MS while its near front corner's path (CORNER_AT_FULL_LOCK) clears the other car
        (Gipps's speed alone would keep it there), and after STUCK_S anyway, pushing past.
@@ -759,6 +820,7 @@ class ScriptedDrivers:
         self.profile = table[[SKILLS.index(k) for k in self.skills]]      # (drivers, lanes, n)
         self.pref = np.array([k.lane for k in self.skills])
         self.reaction = np.array([k.reaction_s for k in self.skills])
+        self.grip = np.array([k.grip for k in self.skills])
         self.decel = np.array([k.brake * GRIP_ALONG * G for k in self.skills])
         self.lane = np.abs(offsets[:, None] - self.lanes).argmin(axis=1)
         self.held_s = np.zeros(len(self.skills))     # time held up behind a stopped car
@@ -808,17 +870,30 @@ class ScriptedDrivers:
                          | (self.held_s > STUCK_S))
         self.held_s = np.where(held, self.held_s + self.control_dt, 0.0)
         v_target = np.where(escape, CREEP_MS, v_target)
-        # 3. pure pursuit, from the rear axle
+        # 3. the pedals, then pure pursuit from the rear axle
         px, py, _ = self.track.point_at(s_me + look, lane_d)
         dx, dy = px - rear[1:, 0], py - rear[1:, 1]
         cos_yaw, sin_yaw = np.cos(rear[1:, 2]), np.sin(rear[1:, 2])
         fwd, left = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
-        wheelbase = effective_wheelbase(v_me)                   # steering through understeer
-        steer = np.arctan(2.0 * wheelbase * left / (fwd * fwd + left * left)) / STEER_LOCK
-        steer = np.where(escape, side * (turned < ESCAPE_TURN), steer)
-        accel = (v_target - v_me) * THROTTLE_GAIN
-        brake = (v_me - v_target) / (self.control_dt * BRAKE_DECEL)
-        return np.clip(steer, -1.0, 1.0), np.clip(accel, 0.0, 1.0), np.clip(brake, 0.0, 1.0)
+        accel = np.clip((v_target - v_me) * THROTTLE_GAIN, 0.0, 1.0)
+        brake = np.clip((v_me - v_target) / (self.control_dt * BRAKE_DECEL), 0.0, 1.0)
+        # braking no harder than leaves the front tyres the lane's turn (as its profile plans)
+        kappa_lane = self.track.curvature_at(s_me)
+        kappa_lane = kappa_lane / (1.0 - kappa_lane * lane_d)
+        turn_share = np.abs(v_me * kappa_lane) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
+        brake = np.minimum(brake, front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0))
+        # and turning no tighter than its share of the grip ellipse leaves beside that braking
+        weight = G + DOWNFORCE_PER_MASS * v_me ** 2
+        along = np.minimum(brake * BRAKE_DECEL / (GRIP_ALONG * weight), 1.0)
+        kappa_grip = (self.grip * GRIP_ACROSS * weight * np.sqrt(1.0 - along ** 2)
+                      / np.maximum(v_me, CREEP_MS) ** 2)
+        kappa = np.clip(2.0 * left / (fwd * fwd + left * left), -kappa_grip, kappa_grip)
+        # steering through the front tyres' limit (inverted) and the understeer
+        r_max = np.maximum(yaw_limit(accel, brake, v_me), 1e-6)
+        share = np.minimum(np.abs(v_me * kappa) / r_max, MAX_TURN_SHARE)
+        steer = np.arctan(kappa * effective_wheelbase(v_me, accel) / np.sqrt(1.0 - share ** 2))
+        steer = np.where(escape, side * (turned < ESCAPE_TURN), steer / STEER_LOCK)
+        return np.clip(steer, -1.0, 1.0), accel, brake
 
     def _choose_lane(self, d_me, v_me, offset, v_along, ahead, look, reach):
         """Each driver's lane (1. above), and in_path (drivers, lanes, cars): whether a car lies

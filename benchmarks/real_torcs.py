@@ -19,14 +19,16 @@ resumes and the figures are printed and drawn without TORCS.
 | flying | a lap at LAP_SAFE_KMH, full throttle down the longest straight (from 390's exit over the line), full brake BRAKE_AT_M past the line until stopped |
 | coast | full throttle to 100 km/h, then neither pedal for 3 s |
 | corner | LAP_SAFE_KMH, but v from CORNER_LEAD_M before one of the tightest corners (radius 12.2 m) to its end; v bisected to the highest at which the car stays on the track |
-| steer v | full throttle to v on the start straight, then a fixed steer STEP_STEER for STEP_S, holding v: how far the heading turns |
+| step v, steer, pedals | full throttle to v on the start straight, then a fixed steer and fixed pedals for STEP_S (until \|trackPos\| > STEP_EDGE): how fast the heading turns |
+| flying step | the flying lap's program, then FLYING_STEP_M before the line a fixed small steer at full throttle for STEP_S |
 | lap v | one lap at a constant target speed v |
-| actor | the committed actor (--actor), 2 laps |
+| actor | each --actor (default: the committed actor), 2 laps |
 
 Every program steers with SCR's SimpleDriver rule, (angle - trackPos / 2) / steer lock, and
 holds its target speed with pedals in proportion to the error. Robots (ROBOTS) race 3 laps
 alone, ROBOT_RACES times each; their lap times come from TORCS's log. The figure
-(results/real_torcs.png): speed against time (launch, flying) and against distance (actor).
+(results/real_torcs.png): speed against time (launch, flying) and against distance (actor), and
+each step steer's turn rate in ours against TORCS's.
 """
 import argparse
 import contextlib
@@ -77,7 +79,12 @@ BRAKE_AT_M = 90.0              # the flying program's braking point, past the li
 CORNER_LEAD_M, CORNER_EXIT_M = 50.0, 40.0   # the corner program: its speed from, and to
 BISECT = (LAP_SAFE_KMH, 120.0, 6)      # corner speeds: low, high, halvings (to 1.25 km/h)
 LAP_FROM_M = 50.0              # a constant-speed lap is timed from here to here a lap on
-STEP_KMH, STEP_STEER, STEP_S = (60.0, 90.0, 120.0), 0.1, 1.0   # steer held 1 s on the straight
+# Step steers on the start straight: at each speed each steer held STEP_S with each (accel, brake)
+STEP_KMH, STEP_STEERS = (45.0, 60.0, 90.0, 120.0), (0.1, 0.3, 0.6, 1.0)
+STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.0, 1.0))
+STEP_S, STEP_EDGE = 1.0, 0.95
+# and small steers at full throttle from FLYING_STEP_M before the line on the flying lap (~125 km/h)
+FLYING_STEERS, FLYING_STEP_M = (0.02, 0.05, 0.1), 70.0
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -86,7 +93,8 @@ ROBOT_RACES = 7                # TORCS's robots do not lap identically race to r
 # What the cached TORCS runs were driven with; a cache with other settings is measured again.
 SETTINGS = (f"safe {LAP_SAFE_KMH} brake at {BRAKE_AT_M} corner {CORNER_LEAD_M}/{CORNER_EXIT_M}"
             f" lap from {LAP_FROM_M} max steps {MAX_STEPS} pedals /5 /10 steer SimpleDriver"
-            f" step {STEP_KMH} {STEP_STEER} {STEP_S} angle recorded")
+            f" steps {STEP_KMH} {STEP_STEERS} {STEP_PEDALS} {STEP_S} {STEP_EDGE} flying steps"
+            f" {FLYING_STEERS} {FLYING_STEP_M} angle speedY recorded")
 
 
 # ---- The controllers (the same for TORCS and ours) ----------------------------------------------
@@ -120,7 +128,7 @@ def distance_from_line(dist_from_start, dist_raced):
     return dist_from_start + TRACK.length * round((dist_raced - dist_from_start) / TRACK.length)
 
 
-def program(name, arg, actor=None):
+def program(name, arg):
     """decide(groups, t) -> [steer, accel, brake], or None to stop, for one program."""
     length = TRACK.length
     phase = {}                     # "t": when braking (or coasting) began
@@ -146,13 +154,16 @@ def program(name, arg, actor=None):
                 return brake_to_rest(g, t)
             on_straight = d > length - STRAIGHT_M
             return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
-        if name == "steer":                   # up to speed on the axis, then a fixed steer
-            v_test, steer = arg
-            if "t" not in phase and v < v_test:
+        if name == "flying step" and d < length - FLYING_STEP_M:
+            on_straight = d > length - STRAIGHT_M
+            return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
+        if name in ("step", "flying step"):      # then fixed steer and pedals
+            v_test, steer, accel, brake = arg if name == "step" else (0.0, arg, 1.0, 0.0)
+            if "t" not in phase and v < v_test:      # the step: up to speed on the axis first
                 return [simple_steer(g), 1.0, 0.0]
             phase.setdefault("t", t)
-            held = t - phase["t"] >= STEP_S - 1e-9
-            return None if held else [steer] + hold_speed(g, v_test)[1:]
+            done = t - phase["t"] >= STEP_S - 1e-9 or abs(g["trackPos"][0]) > STEP_EDGE
+            return None if done else [steer, accel, brake]
         if name == "corner":
             (start, end), v_test = arg
             if abs(g["trackPos"][0]) > 1.0 or d > end + CORNER_EXIT_M:
@@ -162,7 +173,7 @@ def program(name, arg, actor=None):
             off, done = abs(g["trackPos"][0]) > 1.0, d > length + LAP_FROM_M + 10.0
             return None if off or done else hold_speed(g, arg)
         off = abs(g["trackPos"][0]) > 1.0      # TORCS's walls would hold a car that left it
-        return None if off or d > 2 * length + 20.0 else actor(g)          # "actor"
+        return None if off or d > 2 * length + 20.0 else arg(g)      # "actor": arg drives
     return decide
 
 
@@ -217,7 +228,7 @@ def run(where, decide, prefix=None):
         record.append([round(t, 1)] + [round(g[k][0], 4) for k in (
             "speedX", "distRaced", "distFromStart", "trackPos", "lastLapTime")]
             + ([round(x, 4) for x in action[1:]] if action else [0.0, 0.0])
-            + [round(g["angle"][0], 4)])
+            + [round(g["angle"][0], 4), round(g["speedY"][0], 4)])
         return action
 
     def drive(host, port):
@@ -255,7 +266,7 @@ def robot_laps(prefix, module, idx):
 
 
 # ---- Measurements -------------------------------------------------------------------------------
-def measure(where, runs, actor, prefix=None, save=lambda: None):
+def measure(where, runs, actors, prefix=None, save=lambda: None):
     """Every program's record, from runs {key: record} or driven (and added to runs when
     prefix or where is ours); the corners' highest speeds, bisected. Returns
     (records by program, {corner: km/h, or None if LAP_SAFE_KMH already fails})."""
@@ -264,15 +275,16 @@ def measure(where, runs, actor, prefix=None, save=lambda: None):
             if where == "TORCS" and prefix is None:
                 raise SystemExit(f"TORCS's '{key}' run is not in the cache: pass --torcs "
                                  f"PREFIX to measure it")
-            runs[key] = run(where, program(name, arg, actor), prefix)
+            runs[key] = run(where, program(name, arg), prefix)
             save()
         return runs[key]
 
     records = {name: get(name, name) for name in ("launch", "brake100", "flying", "coast")}
     records.update({f"lap {v:.0f}": get(f"lap {v:.0f}", "lap", v) for v in LAP_TARGETS_KMH})
-    records.update({f"steer {v:.0f}": get(f"steer {v:.0f}", "steer", (v, STEP_STEER))
-                    for v in STEP_KMH})
-    records["actor"] = get(f"actor {actor.digest}", "actor")
+    records.update({step_key(*case): get(step_key(*case), "step", case) for case in step_cases()})
+    records.update({f"flying step {x}": get(f"flying step {x}", "flying step", x)
+                    for x in FLYING_STEERS})
+    records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
     top = {}
     for corner, window in corners(TRACK).items():
         def passes(v):
@@ -315,11 +327,31 @@ def coast_loss(record):
     return (first[1] - record[-1][1]) / (record[-1][0] - first[0])
 
 
-def heading_change(record, v_kmh):
-    """rad the heading turned (toward the left) in the steer program's STEP_S of fixed steer,
-    from the first sample at v_kmh to the last."""
-    first = next(r for r in record if r[1] >= v_kmh)
-    return first[8] - record[-1][8]      # SCR's angle is the track's heading minus the car's
+def step_cases():
+    return [(v, steer, accel, brake) for accel, brake in STEP_PEDALS for v in STEP_KMH
+            for steer in STEP_STEERS]
+
+
+def step_key(v, steer, accel, brake):
+    return f"step {v:.0f} {steer} {accel} {brake}"
+
+
+def step_start(record, v_kmh=None):
+    """The samples of a step program from its step on: from reaching v_kmh, or (flying)
+    FLYING_STEP_M before the line."""
+    def started(r):
+        if v_kmh is not None:
+            return r[1] >= v_kmh
+        return distance_from_line(r[3], r[2]) >= TRACK.length - FLYING_STEP_M
+    return record[next(k for k, r in enumerate(record) if started(r)):]
+
+
+def yaw_rate(step):
+    """rad/s the heading turned (toward the left) from 0.2 s after the step (the first message
+    answered) to its end; None if it left the track before 0.6 s."""
+    if len(step) < 4:
+        return None
+    return (step[1][8] - step[-1][8]) / (step[-1][0] - step[1][0])   # track minus car heading
 
 
 def time_between(record, s_from, s_to):
@@ -378,10 +410,29 @@ def report(results, robots):
         row(f"corner {corner} at {start:.0f} m: top constant km/h",
             [top[corner] for top in (torcs_top, ours_top)],
             lambda x: "fails at 40" if x is None else f"{x:.1f}")
-    for v in STEP_KMH:
-        row(f"steer {STEP_STEER} for {STEP_S:.0f} s at {v:.0f} km/h: heading turns (rad)",
-            [heading_change(r[f"steer {v:.0f}"], v) for r in (torcs, ours)],
-            lambda x: f"{x:.3f}")
+    print(f"\nstep steers held {STEP_S:.0f} s: how fast the heading turns (rad/s), TORCS / ours")
+    errors = []
+    for accel, brake in STEP_PEDALS:
+        print(f"  accel {accel}, brake {brake}" + "".join(f"{f'steer {x}':>14s}"
+                                                        for x in STEP_STEERS))
+        for v in STEP_KMH:
+            cells = []
+            for steer in STEP_STEERS:
+                key = step_key(v, steer, accel, brake)
+                t, o = (yaw_rate(step_start(r[key], v)) for r in (torcs, ours))
+                cells.append("-" if t is None or o is None else f"{t:.2f} / {o:.2f}")
+                errors += [] if t is None or o is None else [abs(o - t)]
+            print(f"    {v:.0f} km/h{'':12s}" + "".join(f"{c:>14s}" for c in cells))
+    print(f"  |ours - TORCS|: median {statistics.median(errors):.3f} rad/s, mean "
+          f"{statistics.mean(errors):.3f}, over the {len(errors)} steps on the track in both")
+    for x in FLYING_STEERS:
+        steps = [step_start(r[f"flying step {x}"]) for r in (torcs, ours)]
+        print(f"  steer {x} at full throttle from {FLYING_STEP_M:.0f} m before the line, at "
+              f"{steps[0][0][1]:.0f} / {steps[1][0][1]:.0f} km/h: turns at "
+              f"{yaw_rate(steps[0]):.2f} / {yaw_rate(steps[1]):.2f} rad/s, mean speedY "
+              + " / ".join(f"{statistics.mean(r[9] for r in step[1:]):+.1f}" for step in steps)
+              + " km/h")
+    print()
     row("lap at 40 km/h: widest |trackPos|, corner 20",
         [widest_in(r["lap 40"], corners(TRACK)["20"]) for r in (torcs, ours)],
         lambda x: f"{x:.2f}")
@@ -393,14 +444,15 @@ def report(results, robots):
         row(f"lap at {v:.0f} km/h, {LAP_FROM_M:.0f} m to {LAP_FROM_M:.0f} m (s)",
             [lap(r[f"lap {v:.0f}"]) for r in (torcs, ours)],
             lambda x: x if isinstance(x, str) else f"{x:.1f}")
-    for k in (0, 1):
-        laps = [lap_times(r["actor"]) for r in (torcs, ours)]
-        row(f"actor: lap {k + 1} (s, SCR's lastLapTime)",
-            [lt[k] if len(lt) > k else None for lt in laps],
-            lambda x: "-" if x is None else f"{x:.2f}")
-    row("actor: off the track at (m from the line)", [off_track_at(r["actor"])
-                                                       for r in (torcs, ours)],
-        lambda x: "stays on" if x is None else f"{x:.0f}")
+    for key in (k for k in torcs if k.startswith("actor ")):
+        print(key)
+        for k in (0, 1):
+            laps = [lap_times(r[key]) for r in (torcs, ours)]
+            row(f"   lap {k + 1} (s, SCR's lastLapTime)",
+                [lt[k] if len(lt) > k else None for lt in laps],
+                lambda x: "-" if x is None else f"{x:.2f}")
+        row("   off the track at (m from the line)", [off_track_at(r[key]) for r in (torcs, ours)],
+            lambda x: "stays on" if x is None else f"{x:.0f}")
     if robots:
         print(f"\nTORCS's robots alone on Aalborg, {ROBOT_RACES} races of 3 laps each (s):")
         for name, races in robots.items():
@@ -416,22 +468,32 @@ def figure(records, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, (launch, flying, actor) = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, (launch, flying, actor, steps) = plt.subplots(1, 4, figsize=(20, 4.2))
     for (who, r), colour in zip(records.items(), ("black", "tab:red")):
         launch.plot([x[0] for x in r["launch"]], [x[1] for x in r["launch"]], color=colour,
                     label=who)
         straight = [(distance_from_line(x[3], x[2]) - TRACK.length, x[1]) for x in r["flying"]]
         straight = [(d, v) for d, v in straight if d > -STRAIGHT_M - 30]
         flying.plot(*zip(*straight), color=colour, label=who)
-        actor.plot([distance_from_line(x[3], x[2]) for x in r["actor"]],
-                   [x[1] for x in r["actor"]], color=colour, label=who)
+        first = next(k for k in r if k.startswith("actor "))
+        actor.plot([distance_from_line(x[3], x[2]) for x in r[first]],
+                   [x[1] for x in r[first]], color=colour, label=who)
+    for (accel, brake), colour in zip(STEP_PEDALS, plt.cm.tab10.colors):
+        pairs = [[yaw_rate(step_start(records[who][step_key(v, steer, accel, brake)], v))
+                  for who in ("TORCS", "ours")] for v in STEP_KMH for steer in STEP_STEERS]
+        pairs = [p for p in pairs if None not in p]
+        if pairs:
+            steps.scatter(*zip(*pairs), s=14, color=colour, label=f"accel {accel}, brake {brake}")
+    steps.axline((0, 0), slope=1, color="grey", lw=0.8)
+    steps.set(xlabel="TORCS (rad/s)", ylabel="ours (rad/s)",
+              title=f"Step steers held {STEP_S:.0f} s: how fast the heading turns")
     launch.set(xlabel="time (s)", ylabel="speedX (km/h)",
                title="Full throttle from rest for 6 s, then full brake")
     flying.set(xlabel="metres past the line", ylabel="speedX (km/h)",
                title=f"Flying lap: the longest straight, full brake {BRAKE_AT_M:.0f} m on")
     actor.set(xlabel="metres from the line, 2 laps", ylabel="speedX (km/h)",
               title="The actor (until it leaves the track)")
-    for ax in (launch, flying, actor):
+    for ax in (launch, flying, actor, steps):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -444,7 +506,8 @@ def main():
     parser.add_argument("--torcs", type=Path, help="PREFIX of a TORCS built with scr_server")
     parser.add_argument("--fresh", action="store_true", help="measure TORCS again")
     parser.add_argument("--cache", type=Path, default=ROOT / "results" / "real_torcs.json")
-    parser.add_argument("--actor", type=Path, default=ROOT / "results" / "actor_aalborg.pt")
+    parser.add_argument("--actor", type=Path, nargs="+", help="actors to drive 2 laps (the "
+                        "figure shows the first)", default=[ROOT / "results" / "actor_aalborg.pt"])
     parser.add_argument("--figure", type=Path, default=ROOT / "results" / "real_torcs.png")
     args = parser.parse_args()
     if args.torcs is not None and not (args.torcs / "bin" / "torcs").exists():
@@ -455,7 +518,7 @@ def main():
         if args.torcs is None:
             raise SystemExit(f"{args.cache} was measured with other programs ({cache['settings']}"
                              f", now {SETTINGS}): pass --torcs PREFIX to measure them again")
-        cache = {}
+        cache.pop("TORCS")                                 # the robots' races still hold
     torcs, robots = cache.get("TORCS", {}), cache.get("robots", {})
 
     def save():
@@ -466,19 +529,22 @@ def main():
     import torch
     from ddpg import DDPG
     torch.set_num_threads(1)
-    try:
-        actor = scr.actor_driver(DDPG.load_actor(args.actor))
-    except (OSError, ValueError) as e:
-        raise SystemExit(f"real_torcs.py: {e}")
-    actor.digest = hashlib.sha256(args.actor.read_bytes()).hexdigest()[:12]   # its TORCS run
-    results = {"TORCS": measure("TORCS", torcs, actor, args.torcs, save)}
+    actors = []
+    for path in args.actor:
+        try:
+            actors.append(scr.actor_driver(DDPG.load_actor(path)))
+        except (OSError, ValueError) as e:
+            raise SystemExit(f"real_torcs.py: {e}")
+        actors[-1].name = str(path)
+        actors[-1].digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]  # its TORCS run
+    results = {"TORCS": measure("TORCS", torcs, actors, args.torcs, save)}
     if args.torcs is not None:
         for module, idx in ROBOTS:
             if module not in robots:
                 robots[module] = robot_laps(args.torcs, module, idx)
                 save()
         write_race(args.torcs, "scr_server", 0, 2)     # TORCS's race as run.sh starts it
-    results["ours"] = measure("ours", {}, actor)
+    results["ours"] = measure("ours", {}, actors)
     report(results, robots)
     figure({who: records for who, (records, _) in results.items()}, args.figure)
 

@@ -259,12 +259,13 @@ def test_speed_profiles_respect_the_grip_limit():
     kappa = np.abs(track.curvature_at(np.arange(table.shape[-1]) * E.PROFILE_DS))
     for k, skill in enumerate(E.SKILLS):
         v = table[k, E.N_LANES // 2]                       # the axis
-        grip = skill.grip * 1.92 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)   # across, along:
+        grip = skill.grip * 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)    # across, along:
         assert np.all(v ** 2 * kappa <= grip * (1 + 1e-9)) and v.max() <= skill.top_kmh / 3.6
-        # full lock turns the understeering car by tan(21 deg) / (2.64 (1 + (v / 14)^2)) at most
-        lock = math.tan(math.radians(21)) / (2.64 * (1 + (v / 14.0) ** 2))
-        assert np.all(kappa <= lock * (1 + 1e-9))
-        brake = skill.brake * 2.45 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
+        # full lock turns the heading at r = v tan(21 deg) / (2.64 (1 + (v / 90)^2)), eased to
+        # r / sqrt(1 + (r / 1.3)^2): enough for the curve at the profile's speed
+        r = v * math.tan(math.radians(21)) / (2.64 * (1 + (v / 90.0) ** 2))
+        assert np.all(v * kappa <= r / np.sqrt(1 + (r / 1.3) ** 2) * (1 + 1e-9))
+        brake = skill.brake * 3.06 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
         assert np.all(v[:-1] ** 2 - v[1:] ** 2 <= 2 * E.PROFILE_DS * brake + 1e-9)
     assert np.all(np.diff(table[:, E.N_LANES // 2].mean(axis=1)) < 0)  # slower levels slower
 

@@ -42,54 +42,108 @@ def substeps(car, steer, accel, brake, n, dt=0.02):
 
 # --- the car -------------------------------------------------------------------------------------
 
+def eased(r, limit=1.3):
+    """The calibrated front tyres' limit: a yaw rate r eased toward limit (rad/s)."""
+    return r / math.sqrt(1 + (r / limit) ** 2)
+
+
 @pytest.mark.parametrize("steer", [0.5, -1.0])
 def test_slow_car_drives_the_kinematic_circle(steer):
     car = E.CarState(0.0, 0.0, 0.0, speed=2.0)            # far below the grip limit
     xy = []
     for _ in range(1500):
-        accel = 0.1 if math.hypot(car.vx, car.vy) < 2.0 else 0.0
-        E.car_advance(car, steer, accel, 0.0, 0.02)
+        car.vx, car.vy = 2.0 * math.cos(car.yaw), 2.0 * math.sin(car.yaw)     # hold u, no pedals
+        E.car_advance(car, steer, 0.0, 0.0, 0.02)
         xy.append((car.x, car.y))
     xy = np.array(xy)
     a = np.column_stack([2 * xy, np.ones(len(xy))])
     cx, cy, c = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
     radius = math.sqrt(c + cx ** 2 + cy ** 2)
-    # the understeering bicycle's circle: L (1 + (u / 14 m/s)^2) / tan(delta), at u = 2 m/s
-    wheelbase = 2.64 * (1 + (2.0 / 14.0) ** 2)
-    assert radius == pytest.approx(wheelbase / math.tan(abs(steer) * math.radians(21)), rel=0.005)
+    # the understeering bicycle: its heading turns at u tan(delta) / (L (1 + (u / 90 m/s)^2)),
+    # eased by the front tyres' limit; at u = 2 m/s nearly the kinematic circle
+    r = eased(2.0 * math.tan(abs(steer) * math.radians(21)) / (2.64 * (1 + (2.0 / 90.0) ** 2)))
+    assert radius == pytest.approx(2.0 / r, rel=0.005)
     assert math.copysign(1, car.yaw_rate) == math.copysign(1, steer)     # + steer turns left
 
 
-def test_understeer_widens_the_circle_with_speed():
-    # the same steer at 5 and 12 m/s, both below the grip: the kinematic circle, widened by
-    # 1 + (u / 14)^2 (the calibrated understeer), so the fast car's radius is 1.61 x the slow's
-    radii = []
-    for speed in (5.0, 12.0):
-        car = E.CarState(0.0, 0.0, 0.0, speed=speed)
-        for _ in range(200):
-            E.car_advance(car, 0.2, 0.0, 0.0, 0.02)
-            car.vx, car.vy = speed * math.cos(car.yaw), speed * math.sin(car.yaw)  # hold u
-        radii.append(speed / car.yaw_rate)
-    assert radii[1] / radii[0] == pytest.approx((1 + (12 / 14) ** 2) / (1 + (5 / 14) ** 2),
-                                                rel=1e-3)
+def turn_radius(speed, steer, accel=0.0, brake=0.0):
+    """m: the circle a car held at speed (m/s) drives with these controls, once settled."""
+    car = E.CarState(0.0, 0.0, 0.0, speed=speed)
+    for _ in range(200):
+        E.car_advance(car, steer, accel, brake, 0.02)
+        car.vx, car.vy = speed * math.cos(car.yaw), speed * math.sin(car.yaw)      # hold u
+    return speed / car.yaw_rate
+
+
+def test_understeer_widens_the_circle_with_speed_and_throttle():
+    # a small steer at 10 and 40 m/s, below the grip: the kinematic circle widened by
+    # 1 + (u / 90)^2 (the calibrated understeer), 1.19 x at 40 m/s against 10
+    def r(u, accel=0.0):
+        limit = 1.3 / (1 + 0.03 * accel * u)               # the front tyres' limit, under power
+        return eased(u * math.tan(0.02 * math.radians(21))
+                     / (2.64 * (1 + (1 + 1.7 * accel) * (u / 90.0) ** 2)), limit)
+    # (the heading turns with the substep's speed after drive and drag: within 0.5%)
+    assert turn_radius(40.0, 0.02) / turn_radius(10.0, 0.02) == pytest.approx(
+        (40 / r(40)) / (10 / r(10)), rel=5e-3)
+    # full throttle widens it 1 + 1.7 (u / 90)^2 times more (the limited-slip differential)
+    assert turn_radius(40.0, 0.02, accel=1.0) / turn_radius(40.0, 0.02) == pytest.approx(
+        r(40) / r(40, accel=1.0), rel=5e-3)
+
+
+def test_front_tyres_limit_the_turn_and_lose_it_to_power_and_brake():
+    def r_full(u, accel=0.0):        # full lock, before the limit
+        return u * math.tan(math.radians(21)) / (2.64 * (1 + (1 + 1.7 * accel) * (u / 90) ** 2))
+    # full lock at 15 m/s would turn the heading at 2.0 rad/s: eased to 1.1 toward 1.3 rad/s
+    assert 15.0 / turn_radius(15.0, 1.0) == pytest.approx(eased(r_full(15.0)), rel=1e-3)
+    # full throttle lowers the limit to 1.3 / (1 + 0.03 u): 0.89 rad/s at 15 m/s
+    assert 15.0 / turn_radius(15.0, 1.0, 1.0) == pytest.approx(
+        eased(r_full(15.0, 1.0), 1.3 / 1.45), rel=3e-3)    # u' after the drive: within 0.3%
+    # braked, it falls as 1 - (brake / lock)^2, the lock at 1.0 pedal up (0.6 at full
+    # throttle, below); the heading turns with the speed after the substep's 0.5 x 35 m/s^2
+    u_braked = 15.0 - 0.5 * 35.0 * 0.02
+    r_braked = r_full(15.0) * u_braked / 15.0
+    assert 15.0 / turn_radius(15.0, 1.0, 0.0, 0.5) == pytest.approx(
+        eased(r_braked, 1.3 * 0.75), rel=3e-3)
+    for accel, brake in ((0.0, 1.0), (1.0, 0.6)):        # locked: the steering does nothing
+        car = E.CarState(0.0, 0.0, 0.0, speed=15.0)
+        for _ in range(20):
+            E.car_advance(car, 1.0, accel, brake, 0.02)
+        assert car.yaw == 0.0 and car.vy == 0.0
+
+
+def test_rear_slips_out_of_the_turn_at_speed():
+    # turning steadily, the CG moves sideways at r (1.42 - 0.002 u^2): into the turn slowly,
+    # out of it above sqrt(1.42 / 0.002) = 26.6 m/s, as TORCS's speedY says
+    for u in (10.0, 40.0):
+        car = E.CarState(0.0, 0.0, 0.0, speed=u)
+        for _ in range(100):
+            E.car_advance(car, 0.02, 0.1, 0.0, 0.02)
+            drive = u / (car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
+            car.vx, car.vy = car.vx * drive, car.vy * drive                  # hold u
+        speed_y = E.car_readings(car, 0.02)[1]
+        assert speed_y == pytest.approx(car.yaw_rate * (1.42 - 0.002 * u ** 2), rel=0.02)
 
 
 def test_grip_limit_is_an_ellipse_measured_from_the_motion():
-    # braking hard at full lock at 30 m/s: the tyres are asked for both at once
-    car, dt = E.CarState(0.0, 0.0, 0.0, speed=30.0), 0.02
-    xy = substeps(car, 1.0, 0.0, 1.0, 40)
-    v = np.diff(xy, axis=0) / dt                          # the rear axle's velocity
+    # braking and turning hard at 35 m/s: the tyres are asked for both at once
+    car, dt, xy, yaw = E.CarState(0.0, 0.0, 0.0, speed=35.0), 0.02, [], []
+    for _ in range(40):
+        xy.append((car.x, car.y))
+        yaw.append(car.yaw)                               # the heading the tyres work along
+        E.car_advance(car, 1.0, 0.0, 0.5, dt)
+    v = np.diff(np.array(xy), axis=0) / dt                # the rear axle's velocity
     drag = E.DRAG_PER_MASS * np.hypot(*v[:-1].T)[:, None] * v[:-1]
     a = (v[1:] - v[:-1]) / dt + drag                      # what the tyres gave
-    heading = np.arctan2(v[:-1, 1], v[:-1, 0])
+    heading = np.array(yaw[1:-1])
     along = a[:, 0] * np.cos(heading) + a[:, 1] * np.sin(heading)
     across = -a[:, 0] * np.sin(heading) + a[:, 1] * np.cos(heading)
-    speed = np.hypot(*v[:-1].T)
-    weight = 9.81 + E.DOWNFORCE_PER_MASS * speed ** 2      # (g + D v^2), downforce D
-    use = np.hypot(along / (2.45 * weight), across / (1.92 * weight))   # the calibrated mu's
-    assert use.max() <= 1.0 + 1e-3 and use.max() >= 0.99
-    both = (np.abs(along) > 0.5 * 2.45 * weight) & (np.abs(across) > 0.5 * 1.92 * weight)
-    assert (both & (use > 0.99)).any()          # at the limit with both large: not a box
+    u = v[:-1, 0] * np.cos(heading) + v[:-1, 1] * np.sin(heading)
+    weight = 9.81 + E.DOWNFORCE_PER_MASS * u ** 2         # (g + D u^2), downforce D
+    use = np.hypot(along / (3.06 * weight), across / (1.6 * weight))   # the calibrated peaks
+    sliding = np.abs(use - 0.8) < 2e-3            # past the peak: 80%, the dynamic friction
+    assert use.max() <= 1.0 + 1e-3 and sliding.sum() > 10
+    both = (np.abs(along) > 0.2 * 3.06 * weight) & (np.abs(across) > 0.6 * 1.6 * weight)
+    assert (both & sliding).any()                 # on the ellipse with both large: not a box
 
 
 def test_launch_and_braking_stop():
@@ -102,26 +156,29 @@ def test_launch_and_braking_stop():
             hundred = t
     assert 3.5 < hundred < 6.0                            # 0-100 km/h (the old code: 4.5 s)
     assert car.gear == 6 and 180 < car.vx * 3.6 < 320
-    # from 100 km/h on full brake: at most v^2 / (2 mu g) = 16.1 m with the braking mu 2.45
-    # (downforce and drag help), at least v^2 / (2 (mu (g + D v^2) + drag)) = 13.2 m
+    # from 100 km/h on full brake: the brakes' 35 m/s^2 where the tyres' peak (3.06 (g + D v^2))
+    # allows it, else sliding at 0.8 of the peak: from v^2 / (2 (35 + drag)) = 10.5 m to
+    # v^2 / (2 x 0.8 x 3.06 g) = 16.1 m
     v = 100 / 3.6
     car = E.CarState(0.0, 0.0, 0.0, speed=v)
     xy = substeps(car, 0.0, 0.0, 1.0, 300)
     assert car.vx == 0.0 and car.vy == 0.0
-    most = 2.45 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2) + E.DRAG_PER_MASS * v ** 2
-    assert v ** 2 / (2 * most) < xy[-1, 0] - xy[0, 0] < v ** 2 / (2 * 2.45 * 9.81)
+    most = 35.0 + E.DRAG_PER_MASS * v ** 2
+    assert v ** 2 / (2 * most) < xy[-1, 0] - xy[0, 0] < v ** 2 / (2 * 0.8 * 3.06 * 9.81)
 
 
 def test_fast_car_braking_at_full_lock_slides_and_slow_car_does_not():
     fast, slow = E.CarState(0.0, 0.0, 0.0, 30.0), E.CarState(0.0, 0.0, 0.0, 8.0)
     slip = {id(fast): 0.0, id(slow): 0.0}
     for _ in range(50):
-        for car, steer, brake in ((fast, 1.0, 1.0), (slow, 0.25, 0.0)):
+        for car, steer, brake in ((fast, 1.0, 0.3), (slow, 0.25, 0.0)):
             E.car_advance(car, steer, 0.2, brake, 0.02)
-            w = -car.vx * math.sin(car.yaw) + car.vy * math.cos(car.yaw)   # rear-axle slip
-            slip[id(car)] = max(slip[id(car)], abs(w))
+            w = -car.vx * math.sin(car.yaw) + car.vy * math.cos(car.yaw)   # rear-axle slip,
+            slip[id(car)] = max(slip[id(car)], abs(w - car.rear_slip))    # beyond the model's
     assert slip[id(fast)] > 0.5 and slip[id(slow)] < 1e-9
-    assert E.car_readings(slow, 0.25)[1] == pytest.approx(slow.yaw_rate * E.CG_TO_REAR)
+    # the CG's speedY: the rear axle's modelled slip plus the turn about it
+    assert E.car_readings(slow, 0.25)[1] == pytest.approx(
+        slow.rear_slip + slow.yaw_rate * E.CG_TO_REAR)
 
 
 def test_off_the_tarmac_grip_is_lower_and_drag_higher():

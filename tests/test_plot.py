@@ -55,3 +55,14 @@ def test_claims_measure_lift_off_braking_and_where_overtakes_happen():
     assert c["braking_with_throttle"] == pytest.approx(0.5)         # 340 and 360 of 4 braking
     assert (c["overtakes_in_corner"], c["overtakes_after_corner"], c["overtakes_elsewhere"]) \
         == (1, 1, 1)
+
+
+def test_quarters_average_each_quarter_of_the_episodes(capsys):
+    # 8 episodes: quarters of 2; speeds 10, 20, ..., 80 average 15, 35, 55, 75
+    episodes = {"episode": np.arange(1, 9), "mean_speed_kmh": 10.0 * np.arange(1, 9),
+                "mean_step_reward": np.ones(8),
+                "var_dist_from_center_m2": np.r_[4.0, 2.0, [1.0] * 6]}
+    plot.print_quarters(episodes)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("15.00, 35.00, 55.00, 75.00")
+    assert lines[2].endswith("3.00, 1.00, 1.00, 1.00")

@@ -200,7 +200,7 @@ def test_server_observes_as_the_environment(server):
     assert peer.receive() == "***identified***\0"
     env = E.TorcsEnv(mode="compete")
     obs, info = env.reset(seed=4)
-    actions = [(0.0, 1.0, 0.0)] * 15 + [(0.2, 0.5, 0.0)] * 5 + [(-0.1, 0.0, 0.25)] * 5
+    actions = [(0.0, 1.0, 0.0)] * 15 + [(0.05, 0.5, 0.0)] * 5 + [(-0.03, 0.0, 0.25)] * 5
     for steer, accel, brake in actions:
         g = peer.sensors()
         assert list(g) == ORDER
