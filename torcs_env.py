@@ -509,7 +509,8 @@ def effective_wheelbase(u, accel=0.0):
 def yaw_limit(accel, brake, u):
     """The fastest the heading can turn (rad/s) at speed u, the front tyres' limit: lower under
     power, and as the brake nears the one that locks the front wheels."""
-    unlocked = np.maximum(1.0 - (brake / front_lock_brake(accel)) ** 2, 0.0)
+    unlocked = 1.0 - (brake / front_lock_brake(accel)) ** 2
+    unlocked = unlocked * (unlocked > 0.0)          # 0 past the lock (floats or arrays alike)
     return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
 
 
