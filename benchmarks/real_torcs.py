@@ -21,6 +21,7 @@ resumes and the figures are printed and drawn without TORCS.
 | corner | LAP_SAFE_KMH, but v from CORNER_LEAD_M before one of the tightest corners (radius 12.2 m) to its end; v bisected to the highest at which the car stays on the track |
 | step v, steer, pedals | full throttle to v on the start straight, then a fixed steer and fixed pedals for STEP_S (until \|trackPos\| > STEP_EDGE): how fast the heading turns |
 | flying step | the flying lap's program, then FLYING_STEP_M before the line a fixed small steer at full throttle for STEP_S |
+| pulse | the same, but the steer held for one message, then 0 until PULSE_S |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
 
@@ -85,6 +86,8 @@ STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.
 STEP_S, STEP_EDGE = 1.0, 0.95
 # and small steers at full throttle from FLYING_STEP_M before the line on the flying lap (~125 km/h)
 FLYING_STEERS, FLYING_STEP_M = (0.02, 0.05, 0.1), 70.0
+# and a steer pulse there, one message long, then straight for PULSE_S: does the heading go on?
+PULSE_STEERS, PULSE_S = (0.1, 0.3, 0.6), 1.6
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -94,7 +97,8 @@ ROBOT_RACES = 7                # TORCS's robots do not lap identically race to r
 SETTINGS = (f"safe {LAP_SAFE_KMH} brake at {BRAKE_AT_M} corner {CORNER_LEAD_M}/{CORNER_EXIT_M}"
             f" lap from {LAP_FROM_M} max steps {MAX_STEPS} pedals /5 /10 steer SimpleDriver"
             f" steps {STEP_KMH} {STEP_STEERS} {STEP_PEDALS} {STEP_S} {STEP_EDGE} flying steps"
-            f" {FLYING_STEERS} {FLYING_STEP_M} angle speedY recorded")
+            f" {FLYING_STEERS} {FLYING_STEP_M} pulses {PULSE_STEERS} {PULSE_S}"
+            f" angle speedY recorded")
 
 
 # ---- The controllers (the same for TORCS and ours) ----------------------------------------------
@@ -154,9 +158,13 @@ def program(name, arg):
                 return brake_to_rest(g, t)
             on_straight = d > length - STRAIGHT_M
             return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
-        if name == "flying step" and d < length - FLYING_STEP_M:
+        if name in ("flying step", "pulse") and d < length - FLYING_STEP_M:
             on_straight = d > length - STRAIGHT_M
             return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
+        if name == "pulse":
+            phase.setdefault("t", t)
+            done = t - phase["t"] >= PULSE_S - 1e-9 or abs(g["trackPos"][0]) > STEP_EDGE
+            return None if done else [arg if t - phase["t"] < DT - 1e-9 else 0.0, 1.0, 0.0]
         if name in ("step", "flying step"):      # then fixed steer and pedals
             v_test, steer, accel, brake = arg if name == "step" else (0.0, arg, 1.0, 0.0)
             if "t" not in phase and v < v_test:      # the step: up to speed on the axis first
@@ -284,6 +292,7 @@ def measure(where, runs, actors, prefix=None, save=lambda: None):
     records.update({step_key(*case): get(step_key(*case), "step", case) for case in step_cases()})
     records.update({f"flying step {x}": get(f"flying step {x}", "flying step", x)
                     for x in FLYING_STEERS})
+    records.update({f"pulse {x}": get(f"pulse {x}", "pulse", x) for x in PULSE_STEERS})
     records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
     top = {}
     for corner, window in corners(TRACK).items():
@@ -432,6 +441,13 @@ def report(results, robots):
               f"{yaw_rate(steps[0]):.2f} / {yaw_rate(steps[1]):.2f} rad/s, mean speedY "
               + " / ".join(f"{statistics.mean(r[9] for r in step[1:]):+.1f}" for step in steps)
               + " km/h")
+    for x in PULSE_STEERS:
+        turned = []
+        for r in (torcs, ours):
+            pulse = step_start(r[f"pulse {x}"])
+            turned.append(f"{pulse[0][8] - pulse[1][8]:.3f} -> {pulse[0][8] - pulse[-1][8]:.3f}")
+        print(f"  steer {x} for one message there, then 0: heading turned (rad) at the pulse's "
+              f"end -> {PULSE_S:.1f} s on: {turned[0]} / {turned[1]}")
     print()
     row("lap at 40 km/h: widest |trackPos|, corner 20",
         [widest_in(r["lap 40"], corners(TRACK)["20"]) for r in (torcs, ours)],
