@@ -519,6 +519,13 @@ def front_lock_brake(accel):
     return FRONT_LOCK_BRAKE + (FRONT_LOCK_BRAKE_AT_FULL_THROTTLE - FRONT_LOCK_BRAKE) * accel
 
 
+def turn_keeping_brake(v, curvature, accel):
+    """The hardest brake (pedal) that leaves the front tyres the turn v curvature, with
+    TURN_MARGIN: the scripted drivers' cap when braking in a turn, and their profiles'."""
+    turn_share = np.abs(v * curvature) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
+    return front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0)
+
+
 def full_lock_speed(curvature):
     """The highest speed (m/s) at which full lock, pedals up, still turns the car on a line of
     this curvature (1/m; an array): v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r =
@@ -760,8 +767,8 @@ def speed_profiles(track):
     bin's speed is for the tightest curvature within PROFILE_AHEAD_M: grip mu (g + D v^2) =
     v^2 |kappa| (D: downforce), at most full_lock_speed and the top speed. A backward pass,
     twice round, lowers each bin to what braking can reach before the next: brake mu (g + D v^2)
-    of the grip the ellipse leaves beside the cornering, and no more than keeps the front tyres'
-    turn (the drivers' own brake cap)."""
+    of the grip the ellipse leaves beside the cornering, and no more than turn_keeping_brake
+    (the drivers' own cap)."""
     half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
     lanes = np.linspace(-half, half, N_LANES)
     n = int(math.ceil(track.length / PROFILE_DS))
@@ -781,12 +788,11 @@ def speed_profiles(track):
     for i in list(range(n - 1, -1, -1)) * 2:
         ahead = v2[:, (i + 1) % n]
         # braking in a turn: what the ellipse leaves beside the cornering, and no harder than
-        # keeps the front tyres' turn (ScriptedDrivers.act's brake cap)
+        # keeps the front tyres' turn (pedals up: the throttle shut)
         weight = G + DOWNFORCE_PER_MASS * ahead
         across = ahead * line[:, i] / (GRIP_ACROSS * weight)
-        turning = 1.0 - np.sqrt(ahead) * line[:, i] / (TURN_MARGIN * YAW_LIMIT_RAD_S)
         a = np.minimum(decel * weight * np.sqrt(np.maximum(1.0 - across ** 2, 0.0)),
-                       FRONT_LOCK_BRAKE * BRAKE_DECEL * np.maximum(turning, 0.0))
+                       BRAKE_DECEL * turn_keeping_brake(np.sqrt(ahead), line[:, i], 0.0))
         v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * PROFILE_DS * a)
     table = np.sqrt(v2).reshape(len(SKILLS), N_LANES, n)
     table.flags.writeable = False
@@ -881,8 +887,7 @@ class ScriptedDrivers:
         # braking no harder than leaves the front tyres the lane's turn (as its profile plans)
         kappa_lane = self.track.curvature_at(s_me)
         kappa_lane = kappa_lane / (1.0 - kappa_lane * lane_d)
-        turn_share = np.abs(v_me * kappa_lane) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
-        brake = np.minimum(brake, front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0))
+        brake = np.minimum(brake, turn_keeping_brake(v_me, kappa_lane, accel))
         # and turning no tighter than its share of the grip ellipse leaves beside that braking
         weight = G + DOWNFORCE_PER_MASS * v_me ** 2
         along = np.minimum(brake * BRAKE_DECEL / (GRIP_ALONG * weight), 1.0)

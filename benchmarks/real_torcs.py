@@ -142,6 +142,11 @@ def program(name, arg):
         stopped = g["speedX"][0] < 1.0 or t - phase["t"] > 15.0
         return None if stopped else [simple_steer(g), 0.0, 1.0]
 
+    def flying_lap(g, d):
+        """LAP_SAFE_KMH round the lap, full throttle down the longest straight."""
+        on_straight = d > length - STRAIGHT_M
+        return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
+
     def decide(g, t):
         d, v = distance_from_line(g["distFromStart"][0], g["distRaced"][0]), g["speedX"][0]
         if name == "launch":
@@ -156,22 +161,19 @@ def program(name, arg):
         if name == "flying":
             if d > length + BRAKE_AT_M or "t" in phase:
                 return brake_to_rest(g, t)
-            on_straight = d > length - STRAIGHT_M
-            return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
+            return flying_lap(g, d)
         if name in ("flying step", "pulse") and d < length - FLYING_STEP_M:
-            on_straight = d > length - STRAIGHT_M
-            return [simple_steer(g), 1.0, 0.0] if on_straight else hold_speed(g, LAP_SAFE_KMH)
-        if name == "pulse":
-            phase.setdefault("t", t)
-            done = t - phase["t"] >= PULSE_S - 1e-9 or abs(g["trackPos"][0]) > STEP_EDGE
-            return None if done else [arg if t - phase["t"] < DT - 1e-9 else 0.0, 1.0, 0.0]
-        if name in ("step", "flying step"):      # then fixed steer and pedals
+            return flying_lap(g, d)
+        if name in ("step", "flying step", "pulse"):      # then fixed steer and pedals
             v_test, steer, accel, brake = arg if name == "step" else (0.0, arg, 1.0, 0.0)
             if "t" not in phase and v < v_test:      # the step: up to speed on the axis first
                 return [simple_steer(g), 1.0, 0.0]
             phase.setdefault("t", t)
-            done = t - phase["t"] >= STEP_S - 1e-9 or abs(g["trackPos"][0]) > STEP_EDGE
-            return None if done else [steer, accel, brake]
+            held = t - phase["t"]
+            done = held >= (PULSE_S if name == "pulse" else STEP_S) - 1e-9
+            if name == "pulse" and held >= DT - 1e-9:       # a pulse: one message of steer
+                steer = 0.0
+            return None if done or abs(g["trackPos"][0]) > STEP_EDGE else [steer, accel, brake]
         if name == "corner":
             (start, end), v_test = arg
             if abs(g["trackPos"][0]) > 1.0 or d > end + CORNER_EXIT_M:
