@@ -22,6 +22,8 @@ resumes and the figures are printed and drawn without TORCS.
 | step v, steer, pedals | full throttle to v on the start straight, then a fixed steer and fixed pedals for STEP_S (until \|trackPos\| > STEP_EDGE): how fast the heading turns |
 | flying step | the flying lap's program, then FLYING_STEP_M before the line a fixed small steer at full throttle for STEP_S |
 | pulse | the same, but the steer held for one message, then 0 until PULSE_S |
+| fast step | the flying lap's program, then FAST_STEP_AT_M past the line (~150 km/h) a fixed steer and pedals for STEP_S |
+| weave | full throttle to v on the start straight, then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
 
@@ -82,12 +84,23 @@ BISECT = (LAP_SAFE_KMH, 120.0, 6)      # corner speeds: low, high, halvings (to 
 LAP_FROM_M = 50.0              # a constant-speed lap is timed from here to here a lap on
 # Step steers on the start straight: at each speed each steer held STEP_S with each (accel, brake)
 STEP_KMH, STEP_STEERS = (45.0, 60.0, 90.0, 120.0), (0.1, 0.3, 0.6, 1.0)
-STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.0, 1.0))
+STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.0, 0.5), (0.0, 1.0))
 STEP_S, STEP_EDGE = 1.0, 0.95
 # and small steers at full throttle from FLYING_STEP_M before the line on the flying lap (~125 km/h)
 FLYING_STEERS, FLYING_STEP_M = (0.02, 0.05, 0.1), 70.0
 # and a steer pulse there, one message long, then straight for PULSE_S: does the heading go on?
 PULSE_STEERS, PULSE_S = (0.1, 0.3, 0.6), 1.6
+# and steps at the flying lap's top speed, FAST_STEP_AT_M past the line (~150 km/h): (steer, accel,
+# brake), the actor's corrections there (cached by key: not in SETTINGS)
+FAST_STEPS, FAST_STEP_AT_M = ((0.1, 1.0, 0.0), (0.3, 1.0, 0.0), (0.1, 1.0, 0.25), (0.3, 1.0, 0.25),
+                              (0.1, 0.1, 0.0), (0.3, 0.1, 0.0)), 30.0
+# and weaves on the start straight: at v the steer's sign flipped every `every` messages for
+# WEAVE_S, the throttle accel steering left and accel_right steering right: the jittery
+# corrections an actor makes (v, steer, accel, accel_right, every; cached by key)
+WEAVES = tuple((v, steer, 1.0, 1.0, 1) for v in (90.0, 120.0) for steer in (0.3, 0.6, 0.9)) + \
+    tuple((110.0, steer, accel, 0.2, every) for every in (1, 2) for steer in (0.6, 0.9)
+          for accel in (1.0, 0.2))
+WEAVE_S = 1.6
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -162,17 +175,22 @@ def program(name, arg):
             if d > length + BRAKE_AT_M or "t" in phase:
                 return brake_to_rest(g, t)
             return flying_lap(g, d)
-        if name in ("flying step", "pulse") and d < length - FLYING_STEP_M:
+        if name in ("flying step", "pulse") and d < length - FLYING_STEP_M or \
+                name == "fast step" and d < length + FAST_STEP_AT_M:
             return flying_lap(g, d)
-        if name in ("step", "flying step", "pulse"):      # then fixed steer and pedals
-            v_test, steer, accel, brake = arg if name == "step" else (0.0, arg, 1.0, 0.0)
+        if name in ("step", "flying step", "pulse", "fast step", "weave"):  # fixed steer, pedals
+            v_test, steer, accel, brake = arg if name == "step" else \
+                (0.0, *arg) if name == "fast step" else (*arg[:3], 0.0) if name == "weave" \
+                else (0.0, arg, 1.0, 0.0)
             if "t" not in phase and v < v_test:      # the step: up to speed on the axis first
                 return [simple_steer(g), 1.0, 0.0]
             phase.setdefault("t", t)
             held = t - phase["t"]
-            done = held >= (PULSE_S if name == "pulse" else STEP_S) - 1e-9
+            done = held >= {"pulse": PULSE_S, "weave": WEAVE_S}.get(name, STEP_S) - 1e-9
             if name == "pulse" and held >= DT - 1e-9:       # a pulse: one message of steer
                 steer = 0.0
+            if name == "weave" and round(held / DT) // arg[4] % 2:     # a weave: its sign
+                steer, accel = -steer, arg[3]
             return None if done or abs(g["trackPos"][0]) > STEP_EDGE else [steer, accel, brake]
         if name == "corner":
             (start, end), v_test = arg
@@ -295,6 +313,8 @@ def measure(where, runs, actors, prefix=None, save=lambda: None):
     records.update({f"flying step {x}": get(f"flying step {x}", "flying step", x)
                     for x in FLYING_STEERS})
     records.update({f"pulse {x}": get(f"pulse {x}", "pulse", x) for x in PULSE_STEERS})
+    records.update({fast_key(case): get(fast_key(case), "fast step", case) for case in FAST_STEPS})
+    records.update({weave_key(*case): get(weave_key(*case), "weave", case) for case in WEAVES})
     records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
     top = {}
     for corner, window in corners(TRACK).items():
@@ -347,13 +367,21 @@ def step_key(v, steer, accel, brake):
     return f"step {v:.0f} {steer} {accel} {brake}"
 
 
-def step_start(record, v_kmh=None):
+def weave_key(v, steer, accel, accel_right, every):
+    return f"weave {v:.0f} {steer} {accel} {accel_right} every {every} for {WEAVE_S}"
+
+
+def fast_key(case):
+    return f"fast step {' '.join(map(str, case))} at {FAST_STEP_AT_M:.0f} s {STEP_S}"
+
+
+def step_start(record, v_kmh=None, from_line_m=-FLYING_STEP_M):
     """The samples of a step program from its step on: from reaching v_kmh, or (flying)
-    FLYING_STEP_M before the line."""
+    from_line_m from the line."""
     def started(r):
         if v_kmh is not None:
             return r[1] >= v_kmh
-        return distance_from_line(r[3], r[2]) >= TRACK.length - FLYING_STEP_M
+        return distance_from_line(r[3], r[2]) >= TRACK.length + from_line_m
     return record[next(k for k, r in enumerate(record) if started(r)):]
 
 
@@ -450,6 +478,22 @@ def report(results, robots):
             turned.append(f"{pulse[0][8] - pulse[1][8]:.3f} -> {pulse[0][8] - pulse[-1][8]:.3f}")
         print(f"  steer {x} for one message there, then 0: heading turned (rad) at the pulse's "
               f"end -> {PULSE_S:.1f} s on: {turned[0]} / {turned[1]}")
+    for steer, accel, brake in FAST_STEPS:
+        steps = [step_start(r[fast_key((steer, accel, brake))], None, FAST_STEP_AT_M)
+                 for r in (torcs, ours)]
+        turns = [yaw_rate(step) for step in steps]
+        print(f"  steer {steer}, accel {accel}, brake {brake} {FAST_STEP_AT_M:.0f} m past the line,"
+              f" at {steps[0][0][1]:.0f} / {steps[1][0][1]:.0f} km/h: turns at "
+              + " / ".join("-" if x is None else f"{x:.2f}" for x in turns) + " rad/s, widest "
+              "speedY on the track " + " / ".join(
+                  f"{max((abs(r[9]) for r in step if abs(r[4]) <= 1.0), default=0):.0f}"
+                  for step in steps) + " km/h")
+    for case in WEAVES:
+        weaves = [step_start(r[weave_key(*case)], case[0]) for r in (torcs, ours)]
+        swing = [max(r[8] for r in w) - min(r[8] for r in w) for w in weaves]
+        print(f"  weave +-{case[1]} every {case[4]} at {case[0]:.0f} km/h, throttle {case[2]} / "
+              f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / {swing[1]:.2f} rad, widest speedY "
+              + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
     print()
     row("lap at 40 km/h: widest |trackPos|, corner 20",
         [widest_in(r["lap 40"], corners(TRACK)["20"]) for r in (torcs, ours)],
