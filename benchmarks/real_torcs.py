@@ -84,7 +84,8 @@ BISECT = (LAP_SAFE_KMH, 120.0, 6)      # corner speeds: low, high, halvings (to 
 LAP_FROM_M = 50.0              # a constant-speed lap is timed from here to here a lap on
 # Step steers on the start straight: at each speed each steer held STEP_S with each (accel, brake)
 STEP_KMH, STEP_STEERS = (45.0, 60.0, 90.0, 120.0), (0.1, 0.3, 0.6, 1.0)
-STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.0, 0.5), (0.0, 1.0))
+STEP_PEDALS = ((0.2, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5), (0.0, 0.25), (0.0, 0.5),
+               (0.0, 1.0))
 STEP_S, STEP_EDGE = 1.0, 0.95
 # and small steers at full throttle from FLYING_STEP_M before the line on the flying lap (~125 km/h)
 FLYING_STEERS, FLYING_STEP_M = (0.02, 0.05, 0.1), 70.0
@@ -145,6 +146,17 @@ def distance_from_line(dist_from_start, dist_raced):
     return dist_from_start + TRACK.length * round((dist_raced - dist_from_start) / TRACK.length)
 
 
+def held_controls(name, arg):
+    """(v to reach first, steer, accel, brake) a step-like program holds."""
+    if name == "step":
+        return arg
+    if name == "fast step":
+        return (0.0, *arg)
+    if name == "weave":                          # (v, steer, accel, accel_right, every)
+        return (*arg[:3], 0.0)
+    return (0.0, arg, 1.0, 0.0)                  # flying step, pulse: a steer at full throttle
+
+
 def program(name, arg):
     """decide(groups, t) -> [steer, accel, brake], or None to stop, for one program."""
     length = TRACK.length
@@ -179,9 +191,7 @@ def program(name, arg):
                 name == "fast step" and d < length + FAST_STEP_AT_M:
             return flying_lap(g, d)
         if name in ("step", "flying step", "pulse", "fast step", "weave"):  # fixed steer, pedals
-            v_test, steer, accel, brake = arg if name == "step" else \
-                (0.0, *arg) if name == "fast step" else (*arg[:3], 0.0) if name == "weave" \
-                else (0.0, arg, 1.0, 0.0)
+            v_test, steer, accel, brake = held_controls(name, arg)
             if "t" not in phase and v < v_test:      # the step: up to speed on the axis first
                 return [simple_steer(g), 1.0, 0.0]
             phase.setdefault("t", t)
@@ -482,8 +492,8 @@ def report(results, robots):
         steps = [step_start(r[fast_key((steer, accel, brake))], None, FAST_STEP_AT_M)
                  for r in (torcs, ours)]
         turns = [yaw_rate(step) for step in steps]
-        print(f"  steer {steer}, accel {accel}, brake {brake} {FAST_STEP_AT_M:.0f} m past the line,"
-              f" at {steps[0][0][1]:.0f} / {steps[1][0][1]:.0f} km/h: turns at "
+        print(f"  steer {steer}, accel {accel}, brake {brake} {FAST_STEP_AT_M:.0f} m past the "
+              f"line, at {steps[0][0][1]:.0f} / {steps[1][0][1]:.0f} km/h: turns at "
               + " / ".join("-" if x is None else f"{x:.2f}" for x in turns) + " rad/s, widest "
               "speedY on the track " + " / ".join(
                   f"{max((abs(r[9]) for r in step if abs(r[4]) <= 1.0), default=0):.0f}"
@@ -492,7 +502,8 @@ def report(results, robots):
         weaves = [step_start(r[weave_key(*case)], case[0]) for r in (torcs, ours)]
         swing = [max(r[8] for r in w) - min(r[8] for r in w) for w in weaves]
         print(f"  weave +-{case[1]} every {case[4]} at {case[0]:.0f} km/h, throttle {case[2]} / "
-              f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / {swing[1]:.2f} rad, widest speedY "
+              f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / "
+              f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
     print()
     row("lap at 40 km/h: widest |trackPos|, corner 20",
