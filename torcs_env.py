@@ -404,12 +404,12 @@ TYRE_MU = 1.6                               # Wheels: mu
 # across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
 # asphalt-aa-bw1: 1.2): 1.92. CALIBRATED (stops, corners, step steers): the peaks below, and
 # past the ellipse a sliding tyre keeps SLIDING_GRIP of them (Wheels: dynamic friction 80%).
-GRIP_ALONG = 3.06
+GRIP_ALONG = 2.9
 GRIP_ACROSS = 1.6
 SLIDING_GRIP = 0.8
-# CALIBRATED (launch): a spinning tyre's drive; near its dynamic friction (Wheels: 80%) of mu
-# x friction, 1.54.
-GRIP_SPINNING = 1.58
+# CALIBRATED (launch, with the gear shifts' pauses): a spinning tyre's drive; a little above its
+# dynamic friction (Wheels: 80%) of mu x friction, 1.54.
+GRIP_SPINNING = 1.7
 # CALIBRATED (step steers of 0.1 to full lock, 45-120 km/h, six pedal settings; small steers at
 # 125 km/h): how TORCS's car answers the steering (car_advance, step 3). Understeer: the heading
 # turns at u tan(delta) / (L (1 + (1 + POWER_UNDERSTEER accel) (u / UNDERSTEER_MS)^2)), more
@@ -431,6 +431,9 @@ WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
 WHEEL_Y_FRONT, WHEEL_Y_REAR = 0.84, 0.80    # Wheels: ypos (half tracks, m)
 # Drivetrain: RWD, so the driven axle carries the static rear share of the weight, 1.22/2.64.
 REAR_LOAD_SHARE = CG_TO_FRONT / WHEELBASE
+# In a steady turn the front tyres carry 1.42/2.64 of it (the moments about the CG balance); their
+# force stands square to the steered wheels, so a share tan(delta) of it pulls against the motion.
+FRONT_TURN_SHARE = CG_TO_REAR / WHEELBASE
 # Engine: data points, at 0, 1000, ..., 10000 rpm
 TORQUE_NM = (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0, 415.0, 360.0)
 REV_LIMIT, REV_MAX, IDLE_RPM = 9152.0, 10000.0, 900.0     # Engine: revs limiter, maxi, tickover
@@ -444,6 +447,7 @@ DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
 # Below this engine speed the clutch slips in first gear, so a standing start has torque
 # (the engine is held at IDLE + accel * (LAUNCH_RPM - IDLE)), as a driver slips the clutch.
 LAUNCH_RPM = 4000.0
+SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
 # about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS). CALIBRATED
@@ -473,10 +477,10 @@ class CarState:
     """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
     the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
     anticlockwise from +x) and yaw_rate; rear_slip the rear axle's modelled sideways slip (m/s,
-    to the left), wheelspin the drive the rear tyres could not pass on, a_limit the last
-    substep's cornering limit (m/s^2)."""
+    to the left), wheelspin the drive the rear tyres could not pass on, shifting the time (s)
+    left of a gear change, a_limit the last substep's cornering limit (m/s^2)."""
     __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "rear_slip", "gear", "rpm",
-                 "wheelspin", "a_limit")
+                 "wheelspin", "a_limit", "shifting")
 
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
@@ -485,6 +489,7 @@ class CarState:
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
         self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
+        self.shifting = 0.0
 
     @property
     def pose(self):
@@ -546,9 +551,11 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
 
     1. Drag slows the body along its velocity (the air, not the tyres).
     2. The engine (torque curve x throttle, through gear and final drive) drives the rear
-       wheels, at most what the rear axle's share of the grip passes on (the rest spins them);
-       brake, rolling drag and engine braking slow the car, never reverse it (with the
-       throttle both act, as in TORCS: a firm brake wins).
+       wheels, at most what the rear axle's share of the grip passes on (the rest spins them),
+       none for SHIFT_S after a gear change; brake, rolling drag, engine braking and the
+       steered front tyres' pull (FRONT_TURN_SHARE u r tan(delta), from the last substep's
+       turn) slow the car, never reverse it (with the throttle both act, as in TORCS: a firm
+       brake wins).
     3. The kinematic bicycle (the rear axle moves along the heading, slipping REAR_SLIP_S2 r u'^2
        outward; the heading turns at r = u' tan(delta) / effective_wheelbase(u, accel), u' the
        speed after step 2: understeer; eased toward the front tyres' limit
@@ -563,7 +570,10 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt
     vx, vy = car.vx * drag, car.vy * drag
     u = vx * math.cos(car.yaw) + vy * math.sin(car.yaw)          # speed along the heading
-    car.gear = automatic_gear(car.gear, u)
+    car.shifting = max(car.shifting - dt, 0.0)
+    gear = automatic_gear(car.gear, u)
+    if gear != car.gear:
+        car.gear, car.shifting = gear, SHIFT_S
     ratio = GEAR_RATIO[car.gear] * FINAL_DRIVE
     rpm_floor = IDLE_RPM + (accel * (LAUNCH_RPM - IDLE_RPM) if car.gear == 1 else 0.0)
     rpm = (u + WHEELSPIN_S * car.wheelspin) * ratio * RAD_S_TO_RPM / WHEEL_RADIUS_REAR
@@ -572,13 +582,14 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     per_nm = ratio * EFFICIENCY / (WHEEL_RADIUS_REAR * MASS)
     i = min(int(rpm / 1000.0), len(TORQUE_NM) - 2)      # the torque curve, interpolated
     torque = TORQUE_NM[i] + (rpm / 1000.0 - i) * (TORQUE_NM[i + 1] - TORQUE_NM[i])
-    a_drive = accel * torque * per_nm if rpm < REV_LIMIT else 0.0
+    a_drive = accel * torque * per_nm if rpm < REV_LIMIT and not car.shifting else 0.0
     weight = grip * (G + DOWNFORCE_PER_MASS * u * u)          # per mass, times the surface's
     a_along, a_across = GRIP_ALONG * weight, GRIP_ACROSS * weight
     car.wheelspin = max(a_drive - REAR_LOAD_SHARE * GRIP_SPINNING * weight, 0.0)
     u_free = u + (a_drive - car.wheelspin) * dt
     engine_brake = (1.0 - accel) * ENGINE_BRAKE_NM * rpm / REV_MAX * per_nm
-    resist = (brake * BRAKE_DECEL + rolling * G + engine_brake) * dt
+    steer_drag = abs(u * car.yaw_rate * math.tan(steer * STEER_LOCK)) * FRONT_TURN_SHARE
+    resist = (brake * BRAKE_DECEL + rolling * G + engine_brake + steer_drag) * dt
     u_target = u_free - min(max(u_free, -resist), resist)         # stops, never reverses
     yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u, accel)
     r_max = yaw_limit(accel, brake, u)
@@ -716,9 +727,9 @@ class DriverSkill(NamedTuple):
     lane: int
 
 
-# Lap times alone on Aalborg (benchmarks/opponents.py) from 93 to 111 s; TORCS's robots with this
+# Lap times alone on Aalborg (benchmarks/opponents.py) from 96 to 113 s; TORCS's robots with this
 # car lap real TORCS's Aalborg in 86-92 s (benchmarks/real_torcs.py) on racing lines, which
-# these lane-keeping drivers do not take: pro is 2% slower than the slowest robot, inferno.
+# these lane-keeping drivers do not take: pro is 5% slower than the slowest robot, inferno.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 0.85, 0.90, 330.0, 0.30, 3),
     DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 3),

@@ -23,7 +23,7 @@ resumes and the figures are printed and drawn without TORCS.
 | flying step | the flying lap's program, then FLYING_STEP_M before the line a fixed small steer at full throttle for STEP_S |
 | pulse | the same, but the steer held for one message, then 0 until PULSE_S |
 | fast step | the flying lap's program, then FAST_STEP_AT_M past the line (~150 km/h) a fixed steer and pedals for STEP_S |
-| weave | full throttle to v on the start straight, then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
+| weave | full throttle to v on the start straight (or the fast step's approach), then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
 
@@ -97,10 +97,11 @@ FAST_STEPS, FAST_STEP_AT_M = ((0.1, 1.0, 0.0), (0.3, 1.0, 0.0), (0.1, 1.0, 0.25)
                               (0.1, 0.1, 0.0), (0.3, 0.1, 0.0)), 30.0
 # and weaves on the start straight: at v the steer's sign flipped every `every` messages for
 # WEAVE_S, the throttle accel steering left and accel_right steering right: the jittery
-# corrections an actor makes (v, steer, accel, accel_right, every; cached by key)
+# corrections an actor makes (v, steer, accel, accel_right, every; cached by key); v 0: on the
+# flying lap, FAST_STEP_AT_M past the line
 WEAVES = tuple((v, steer, 1.0, 1.0, 1) for v in (90.0, 120.0) for steer in (0.3, 0.6, 0.9)) + \
     tuple((110.0, steer, accel, 0.2, every) for every in (1, 2) for steer in (0.6, 0.9)
-          for accel in (1.0, 0.2))
+          for accel in (1.0, 0.2)) + tuple((0.0, steer, 1.0, 1.0, 2) for steer in (0.3, 0.6))
 WEAVE_S = 1.6
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
@@ -161,6 +162,7 @@ def program(name, arg):
     """decide(groups, t) -> [steer, accel, brake], or None to stop, for one program."""
     length = TRACK.length
     phase = {}                     # "t": when braking (or coasting) began
+    driver = scr.actor_driver(arg) if name == "actor" else None      # fresh for each run
 
     def brake_to_rest(g, t):
         phase.setdefault("t", t)
@@ -188,7 +190,8 @@ def program(name, arg):
                 return brake_to_rest(g, t)
             return flying_lap(g, d)
         if name in ("flying step", "pulse") and d < length - FLYING_STEP_M or \
-                name == "fast step" and d < length + FAST_STEP_AT_M:
+                (name == "fast step" or name == "weave" and not arg[0]) and \
+                d < length + FAST_STEP_AT_M:
             return flying_lap(g, d)
         if name in ("step", "flying step", "pulse", "fast step", "weave"):  # fixed steer, pedals
             v_test, steer, accel, brake = held_controls(name, arg)
@@ -211,7 +214,7 @@ def program(name, arg):
             off, done = abs(g["trackPos"][0]) > 1.0, d > length + LAP_FROM_M + 10.0
             return None if off or done else hold_speed(g, arg)
         off = abs(g["trackPos"][0]) > 1.0      # TORCS's walls would hold a car that left it
-        return None if off or d > 2 * length + 20.0 else arg(g)      # "actor": arg drives
+        return None if off or d > 2 * length + 20.0 else driver(g)   # "actor": arg drives
     return decide
 
 
@@ -499,9 +502,13 @@ def report(results, robots):
                   f"{max((abs(r[9]) for r in step if abs(r[4]) <= 1.0), default=0):.0f}"
                   for step in steps) + " km/h")
     for case in WEAVES:
-        weaves = [step_start(r[weave_key(*case)], case[0]) for r in (torcs, ours)]
+        weaves = [step_start(r[weave_key(*case)], case[0] or None, FAST_STEP_AT_M)
+                  for r in (torcs, ours)]
         swing = [max(r[8] for r in w) - min(r[8] for r in w) for w in weaves]
-        print(f"  weave +-{case[1]} every {case[4]} at {case[0]:.0f} km/h, throttle {case[2]} / "
+        where = f"{case[0]:.0f} km/h" if case[0] else (f"{FAST_STEP_AT_M:.0f} m past the line, "
+                                                       f"{weaves[0][0][1]:.0f} / "
+                                                       f"{weaves[1][0][1]:.0f} km/h")
+        print(f"  weave +-{case[1]} every {case[4]} at {where}, throttle {case[2]} / "
               f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / "
               f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
@@ -605,7 +612,7 @@ def main():
     actors = []
     for path in args.actor:
         try:
-            actors.append(scr.actor_driver(DDPG.load_actor(path)))
+            actors.append(DDPG.load_actor(path))
         except (OSError, ValueError) as e:
             raise SystemExit(f"real_torcs.py: {e}")
         actors[-1].name = str(path)

@@ -216,12 +216,12 @@ def test_no_two_cars_overlap_when_ours_rams_the_field():
                                               (1, 190.0, 0.0), (0, 520.0, 0.0), (0, 860.0, 2.5)])
 def test_every_opponent_gets_past_ours_stopped(seed, s0, offset):
     # on the grid (5th), at the apex of the 12 m hairpin the field reaches in a pack, on a
-    # straight, on a bend: within 60 s every opponent is ahead of ours by race distance
+    # straight, on a bend: within 75 s every opponent is ahead of ours by race distance
     env = compete()
     _, info = env.reset(seed=seed)
     if s0 is not None:
         place(env, 0, s0, offset)
-    for step in range(300):                                # 60 s
+    for step in range(375):                                # 75 s
         info = env.step([0.0, 0.0, 1.0])[4]
         race = info["race_distances"]
         if np.all(race[1:] > race[0]):
@@ -265,7 +265,7 @@ def test_speed_profiles_respect_the_grip_limit():
         # r / sqrt(1 + (r / 1.3)^2): enough for the curve at the profile's speed
         r = v * math.tan(math.radians(21)) / (2.64 * (1 + (v / 90.0) ** 2))
         assert np.all(v * kappa <= r / np.sqrt(1 + (r / 1.3) ** 2) * (1 + 1e-9))
-        brake = skill.brake * 3.06 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
+        brake = skill.brake * 2.9 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
         assert np.all(v[:-1] ** 2 - v[1:] ** 2 <= 2 * E.PROFILE_DS * brake + 1e-9)
     assert np.all(np.diff(table[:, E.N_LANES // 2].mean(axis=1)) < 0)  # slower levels slower
 

@@ -93,17 +93,24 @@ def test_understeer_widens_the_circle_with_speed_and_throttle():
 def test_front_tyres_limit_the_turn_and_lose_it_to_power_and_brake():
     def r_full(u, accel=0.0):        # full lock, before the limit
         return u * math.tan(math.radians(21)) / (2.64 * (1 + (1 + 1.7 * accel) * (u / 90) ** 2))
+
+    def settled(limit, accel=0.0, slowed=0.0):
+        # the heading turns with u' after the substep: less what slows the car and the steered
+        # front tyres' pull, 1.42/2.64 u r tan(21 deg), r being the settled turn itself
+        r = limit
+        for _ in range(50):
+            u_next = 15.0 - slowed - 1.42 / 2.64 * 15.0 * r * math.tan(math.radians(21)) * 0.02
+            r = eased(r_full(15.0, accel) * u_next / 15.0, limit)
+        return r
     # full lock at 15 m/s would turn the heading at 2.0 rad/s: eased to 1.1 toward 1.3 rad/s
-    assert 15.0 / turn_radius(15.0, 1.0) == pytest.approx(eased(r_full(15.0)), rel=1e-3)
+    assert 15.0 / turn_radius(15.0, 1.0) == pytest.approx(settled(1.3), rel=1e-3)
     # full throttle lowers the limit to 1.3 / (1 + 0.03 u): 0.89 rad/s at 15 m/s
     assert 15.0 / turn_radius(15.0, 1.0, 1.0) == pytest.approx(
-        eased(r_full(15.0, 1.0), 1.3 / 1.45), rel=3e-3)    # u' after the drive: within 0.3%
+        settled(1.3 / 1.45, 1.0), rel=3e-3)    # u' after the drive: within 0.3%
     # braked, it falls as 1 - (brake / lock)^2, the lock at 1.0 pedal up (0.6 at full
-    # throttle, below); the heading turns with the speed after the substep's 0.5 x 35 m/s^2
-    u_braked = 15.0 - 0.5 * 35.0 * 0.02
-    r_braked = r_full(15.0) * u_braked / 15.0
+    # throttle, below); the speed falls by the substep's 0.5 x 35 m/s^2
     assert 15.0 / turn_radius(15.0, 1.0, 0.0, 0.5) == pytest.approx(
-        eased(r_braked, 1.3 * 0.75), rel=3e-3)
+        settled(1.3 * 0.75, slowed=0.5 * 35.0 * 0.02), rel=3e-3)
     for accel, brake in ((0.0, 1.0), (1.0, 0.6)):        # locked: the steering does nothing
         car = E.CarState(0.0, 0.0, 0.0, speed=15.0)
         for _ in range(20):
@@ -139,11 +146,40 @@ def test_grip_limit_is_an_ellipse_measured_from_the_motion():
     across = -a[:, 0] * np.sin(heading) + a[:, 1] * np.cos(heading)
     u = v[:-1, 0] * np.cos(heading) + v[:-1, 1] * np.sin(heading)
     weight = 9.81 + E.DOWNFORCE_PER_MASS * u ** 2         # (g + D u^2), downforce D
-    use = np.hypot(along / (3.06 * weight), across / (1.6 * weight))   # the calibrated peaks
+    use = np.hypot(along / (2.9 * weight), across / (1.6 * weight))    # the calibrated peaks
     sliding = np.abs(use - 0.8) < 2e-3            # past the peak: 80%, the dynamic friction
     assert use.max() <= 1.0 + 1e-3 and sliding.sum() > 10
-    both = (np.abs(along) > 0.2 * 3.06 * weight) & (np.abs(across) > 0.6 * 1.6 * weight)
+    both = (np.abs(along) > 0.2 * 2.9 * weight) & (np.abs(across) > 0.6 * 1.6 * weight)
     assert (both & sliding).any()                 # on the ellipse with both large: not a box
+
+
+def test_steered_front_tyres_pull_against_the_motion():
+    # two cars alike, turning at r: the one with full lock loses 1.42/2.64 u r tan(21 deg) more
+    # speed along its heading in a substep than the one steering straight (no slide at 15 m/s)
+    u, r, dt = 15.0, 0.8, 0.02
+    along = []
+    for steer in (1.0, 0.0):
+        car = E.CarState(0.0, 0.0, 0.0, speed=u)
+        car.yaw_rate = r
+        E.car_advance(car, steer, 0.0, 0.0, dt)
+        along.append(car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
+    u_air = u * (1 - E.DRAG_PER_MASS * u * dt)        # u once the air has slowed the body
+    assert along[1] - along[0] == pytest.approx(
+        1.42 / 2.64 * u_air * r * math.tan(math.radians(21)) * dt, rel=1e-9)
+
+
+def test_a_gear_change_takes_the_drive_away_for_the_shift_time():
+    # full throttle on from 49 km/h in 1st: at the change to 2nd (50 km/h) the car coasts for
+    # car1-trb1's 0.15 s shift time (8 substeps of 0.02 s), then drives again
+    car, gears, speeds = E.CarState(0.0, 0.0, 0.0, speed=49 / 3.6), [], []
+    for _ in range(40):
+        E.car_advance(car, 0.0, 1.0, 0.0, 0.02)
+        gears.append(car.gear)
+        speeds.append(car.vx)
+    change = gears.index(2)
+    gains = np.diff(speeds)
+    assert gears[:change] == [1] * change and np.all(gains[:change - 1] > 0.05)
+    assert np.all(gains[change:change + 7] < 0) and np.all(gains[change + 8:] > 0.05)
 
 
 def test_launch_and_braking_stop():
@@ -156,15 +192,15 @@ def test_launch_and_braking_stop():
             hundred = t
     assert 3.5 < hundred < 6.0                            # 0-100 km/h (the old code: 4.5 s)
     assert car.gear == 6 and 180 < car.vx * 3.6 < 320
-    # from 100 km/h on full brake: the brakes' 35 m/s^2 where the tyres' peak (3.06 (g + D v^2))
+    # from 100 km/h on full brake: the brakes' 35 m/s^2 where the tyres' peak (2.9 (g + D v^2))
     # allows it, else sliding at 0.8 of the peak: from v^2 / (2 (35 + drag)) = 10.5 m to
-    # v^2 / (2 x 0.8 x 3.06 g) = 16.1 m
+    # v^2 / (2 x 0.8 x 2.9 g) = 17.0 m
     v = 100 / 3.6
     car = E.CarState(0.0, 0.0, 0.0, speed=v)
     xy = substeps(car, 0.0, 0.0, 1.0, 300)
     assert car.vx == 0.0 and car.vy == 0.0
     most = 35.0 + E.DRAG_PER_MASS * v ** 2
-    assert v ** 2 / (2 * most) < xy[-1, 0] - xy[0, 0] < v ** 2 / (2 * 0.8 * 3.06 * 9.81)
+    assert v ** 2 / (2 * most) < xy[-1, 0] - xy[0, 0] < v ** 2 / (2 * 0.8 * 2.9 * 9.81)
 
 
 def test_fast_car_braking_at_full_lock_slides_and_slow_car_does_not():
