@@ -431,8 +431,8 @@ WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
 WHEEL_Y_FRONT, WHEEL_Y_REAR = 0.84, 0.80    # Wheels: ypos (half tracks, m)
 # Drivetrain: RWD, so the driven axle carries the static rear share of the weight, 1.22/2.64.
 REAR_LOAD_SHARE = CG_TO_FRONT / WHEELBASE
-# In a steady turn the front tyres carry 1.42/2.64 of it (the moments about the CG balance); their
-# force stands square to the steered wheels, so a share tan(delta) of it pulls against the motion.
+# In a steady turn the front tyres carry 1.42/2.64 of the cornering force (the moments about the
+# CG balance); it stands square to the steered wheels, so tan(delta) of it pulls against the motion.
 FRONT_TURN_SHARE = CG_TO_REAR / WHEELBASE
 # Engine: data points, at 0, 1000, ..., 10000 rpm
 TORQUE_NM = (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0, 415.0, 360.0)

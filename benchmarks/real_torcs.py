@@ -162,7 +162,7 @@ def program(name, arg):
     """decide(groups, t) -> [steer, accel, brake], or None to stop, for one program."""
     length = TRACK.length
     phase = {}                     # "t": when braking (or coasting) began
-    driver = scr.actor_driver(arg) if name == "actor" else None      # fresh for each run
+    driver = scr.actor_driver(arg) if name == "actor" else None      # arg: the agent
 
     def brake_to_rest(g, t):
         phase.setdefault("t", t)
@@ -214,7 +214,7 @@ def program(name, arg):
             off, done = abs(g["trackPos"][0]) > 1.0, d > length + LAP_FROM_M + 10.0
             return None if off or done else hold_speed(g, arg)
         off = abs(g["trackPos"][0]) > 1.0      # TORCS's walls would hold a car that left it
-        return None if off or d > 2 * length + 20.0 else driver(g)   # "actor": arg drives
+        return None if off or d > 2 * length + 20.0 else driver(g)   # "actor"
     return decide
 
 
