@@ -190,7 +190,7 @@ def test_launch_and_braking_stop():
         t += 0.02
         if hundred is None and car.vx >= 100 / 3.6:
             hundred = t
-    assert 3.5 < hundred < 6.0                            # 0-100 km/h (the old code: 4.5 s)
+    assert 3.5 < hundred < 6.0                            # 0-100 km/h
     assert car.gear == 6 and 180 < car.vx * 3.6 < 320
     # from 100 km/h on full brake: the brakes' 35 m/s^2 where the tyres' peak (2.9 (g + D v^2))
     # allows it, else sliding at 0.8 of the peak: from v^2 / (2 (35 + drag)) = 10.5 m to
