@@ -13,6 +13,11 @@ Where the paper is vague or wrong, and what this file does:
 * ``gamma`` here is a reward weight, not the discount factor of eq. 5 (the paper reuses the
   letter), and the paper gives no values for alpha, beta, gamma. The defaults are the
   reference's: alpha = 1, beta = 1, gamma = 0.
+* Beyond the paper: ``kappa Vx |steer|``, a cost of steering at speed (``kappa`` 0 gives eq. 10
+  alone; ``train.py`` uses ``--steer-cost``). Our car answers quick steering reversals at
+  speed more calmly than real TORCS's, which slides on them; without the cost an actor learns
+  to weave down the straights, harmless here and a spin in TORCS (README, "Against real TORCS").
+  It is a function of the state and the action, so the critic can learn it like eq. 10.
 * Vx's unit is not stated; the reference passes km/h. The environment passes m/s
   (``torcs_env.TorcsEnv``), which keeps the critic's Q values near 10^3 instead of 10^4, a
   scale at which §4.1's critic learning rate of 1e-3 is comfortable.
@@ -22,24 +27,30 @@ import numpy as np
 __all__ = ["reward", "reward_terms", "total"]
 
 
-def reward_terms(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_sin=False):
+def reward_terms(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0, kappa=0.0,
+                 literal_sin=False):
     """Each of eq. 10's four terms, signed as it enters the sum: a dict of ``progress``
     (Vx cos theta), ``transverse`` (-alpha Vx |sin theta|), ``offset`` (-gamma |trackPos|) and
-    ``speed_offset`` (-beta Vx |trackPos|). Floats or numpy arrays (elementwise)."""
+    ``speed_offset`` (-beta Vx |trackPos|); and ``steering`` (-kappa Vx |steer|, steer the
+    action's in [-1, 1]), not the paper's. Floats or numpy arrays (elementwise)."""
     sin_theta = np.sin(angle) if literal_sin else np.abs(np.sin(angle))
     return {
         "progress": vx * np.cos(angle),
         "transverse": -alpha * vx * sin_theta,
         "offset": -gamma * np.abs(track_pos),
         "speed_offset": -beta * vx * np.abs(track_pos),
+        "steering": -kappa * vx * np.abs(steer),
     }
 
 
 def total(terms):
-    """R_t, the sum of the terms of ``reward_terms``."""
-    return terms["progress"] + terms["transverse"] + terms["offset"] + terms["speed_offset"]  # eq. 10
+    """R_t, the sum of the terms of ``reward_terms``: eq. 10, plus the steering cost."""
+    eq10 = terms["progress"] + terms["transverse"] + terms["offset"] + terms["speed_offset"]  # eq. 10
+    return eq10 + terms["steering"]
 
 
-def reward(vx, angle, track_pos, alpha=1.0, beta=1.0, gamma=0.0, literal_sin=False):
-    """Eq. 10 for one step (or elementwise over arrays); see ``reward_terms``."""
-    return total(reward_terms(vx, angle, track_pos, alpha, beta, gamma, literal_sin))
+def reward(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0, kappa=0.0,
+           literal_sin=False):
+    """Eq. 10 for one step (or elementwise over arrays), with the steering cost; see
+    ``reward_terms``."""
+    return total(reward_terms(vx, angle, track_pos, steer, alpha, beta, gamma, kappa, literal_sin))

@@ -417,14 +417,14 @@ GRIP_SPINNING = 1.7
 # YAW_LIMIT_RAD_S, over 1 + YAW_LIMIT_POWER_S_PER_M accel u under power; braked, the front
 # tyres lose it as 1 - (brake / lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower
 # against an open one. The rear tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate),
-# reached with a lag of REAR_SLIP_LAG_S, so that above 27 m/s the CG's speedY points out of the
-# turn, as TORCS's does.
+# so that above 27 m/s the CG's speedY points out of the turn, as TORCS's does, reached with a
+# lag of REAR_SLIP_LAG_S (the speedY of weaves and one-message pulses).
 UNDERSTEER_MS = 90.0
 POWER_UNDERSTEER = 1.7
 YAW_LIMIT_RAD_S = 1.3
 YAW_LIMIT_POWER_S_PER_M = 0.03
 FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
-REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.25
+REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.05
 # Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
 WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
@@ -1058,8 +1058,9 @@ class TorcsEnv(gym.Env):
     or any 19 angles in SCR's convention (degrees clockwise from the heading).
 
     ## Reward
-    The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin) with Vx
-    = speedX in m/s, its terms in ``info["reward_terms"]``; ``damage_penalty`` (compete mode)
+    The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin; kappa, a
+    cost of steering at speed, 0 by default) with Vx = speedX in m/s and the action's steer,
+    its terms in ``info["reward_terms"]``; ``damage_penalty`` (compete mode)
     gives the reference's -1 instead on a step where our damage rose.
 
     ## Episode end
@@ -1129,7 +1130,7 @@ class TorcsEnv(gym.Env):
         _require(render_view in ("track", "car"), "render_view", "'track' or 'car'", render_view)
         self.reward_kwargs = dict(reward_kwargs or {})
         try:
-            eq10.reward_terms(1.0, 0.1, 0.1, **self.reward_kwargs)
+            eq10.reward_terms(1.0, 0.1, 0.1, 0.1, **self.reward_kwargs)
         except TypeError as e:
             raise ValueError(f"reward_kwargs: {e}") from None
         self.track, self.mode = track or Track.aalborg(), mode
@@ -1322,7 +1323,8 @@ class TorcsEnv(gym.Env):
             "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
             "opponents": sensor, "damage": float(self._damage[0]),
             "pose": (float(x), float(y), float(_wrap(yaw))),
-            "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, **self.reward_kwargs),
+            "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
+                                              **self.reward_kwargs),
             "grip_use": grip_use,
         }
         if self.n_opponents:

@@ -61,6 +61,10 @@ class TrainConfig:
     # hairpin 190 m after the line, where nearly every early episode ends.
     fixed_start: bool = flag(False, "start each episode on the line at rest, as TORCS does")
     start_kmh: float = flag(100.0, "random starts' top speed (default {start_kmh}; 0: rest)")
+    # Beyond the paper (reward.py): without a cost of steering at speed the actor weaves down the
+    # straights, which our car forgives and real TORCS's does not (README, "Against real TORCS").
+    steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
+                             "0: eq. 10 alone, the paper's)")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
     eval_every: int = 2             # episodes between the drives that choose actor_best.pt,
@@ -120,7 +124,8 @@ def load_track(spec, source="--track"):
 def make_env(cfg, track, mode, max_steps, max_laps):
     race = {"n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
     return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
-                    max_laps=max_laps, **(race if mode == "compete" else {}))
+                    max_laps=max_laps, reward_kwargs={"kappa": cfg.steer_cost},
+                    **(race if mode == "compete" else {}))
 
 def episode_seed(seed, episode):
     """An episode's reset seed, fixed by the run's seed so that a resumed run repeats exactly."""
@@ -340,6 +345,7 @@ def parse_args(argv):
             (a.get("mode", "train") not in ("train", "compete"), "--mode: train or compete"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
              f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
+            (a.get("steer_cost", 0) < 0, f"--steer-cost must be at least 0, got {a.get('steer_cost')}"),
             (not 0 <= a.get("start_kmh", 0) <= 300 or not a.get("control_dt", 1) > 0,
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:

@@ -90,7 +90,8 @@ def test_race_position_and_every_cars_laps():
     length, steps = env.track.length, 0
     while True:
         # steer to the axis; slow for the curvature ahead and for a car close ahead (sectors
-        # 16-19 of the opponents sensor, +-20 degrees)
+        # 16-19 of the opponents sensor, +-20 degrees), the brake short of the front wheels' lock
+        # (E.FRONT_LOCK_BRAKE), so that the car still steers
         v = info["speedX"] / 3.6
         ahead = np.arange(0.0, 80.0, 5.0)
         kappa = np.abs(env.track.curvature_at(info["distFromStart"] + ahead))
@@ -99,7 +100,7 @@ def test_race_position_and_every_cars_laps():
         steer = (info["angle"] - 0.5 * info["trackPos"]) / E.STEER_LOCK   # SimpleDriver's
         _, _, terminated, truncated, info = env.step(
             [np.clip(steer, -1, 1), np.clip(0.5 * (target - v), 0, 1),
-             np.clip(0.3 * (v - target), 0, 1)])
+             np.clip(0.3 * (v - target), 0, 0.9 * E.FRONT_LOCK_BRAKE)])
         steps += 1
         race = info["race_distances"]
         assert info["racePos"] == 1 + int((race[1:] > race[0]).sum())

@@ -439,6 +439,18 @@ def test_reward_is_the_papers_of_the_readings():
     assert sum(info["reward_terms"].values()) == pytest.approx(r, rel=1e-12)
 
 
+def test_steering_cost_takes_the_applied_steer():
+    # kappa Vx |steer| with the action's steer as applied: clipped to full lock
+    env = E.TorcsEnv(reward_kwargs={"kappa": 0.2})
+    env.reset(seed=0)
+    for action in ([0.0, 0.6, 0.0], [0.3, 0.6, 0.0], [-1.7, 0.6, 0.0]):
+        _, r, _, _, info = env.step(action)
+    vx, th, tp = info["speedX"] / 3.6, info["angle"], info["trackPos"]
+    assert info["reward_terms"]["steering"] == pytest.approx(-0.2 * vx * 1.0, rel=1e-12)
+    assert r == pytest.approx(vx * math.cos(th) - vx * abs(math.sin(th)) - vx * abs(tp)
+                              - 0.2 * vx, rel=1e-9)
+
+
 def centreline_driver(info, track):
     """Steer to the axis; slow for the curvature ahead (12 m/s^2 across, 8 braking)."""
     ahead = np.arange(0.0, 80.0, 5.0)

@@ -78,3 +78,12 @@ def test_reward_terms_defaults_are_the_reference_weights():
     assert t["transverse"] == pytest.approx(-5.0)
     assert t["offset"] == 0.0
     assert t["speed_offset"] == pytest.approx(-5.0)
+
+
+def test_steering_cost_is_off_by_default_and_grows_with_speed_and_steer():
+    # Not the paper's: -kappa Vx |steer|, 0 unless kappa is given, either sign of steer alike
+    assert reward_terms(30.0, 0.0, 0.0, steer=0.7)["steering"] == 0.0
+    t = reward_terms(30.0, 0.0, 0.0, steer=-0.5, kappa=0.2)
+    assert t["steering"] == pytest.approx(-0.2 * 30 * 0.5)
+    assert reward(30.0, 0.0, 0.0, steer=-0.5, kappa=0.2) == pytest.approx(30.0 - 3.0)
+    assert reward(30.0, 0.0, 0.0, steer=0.5, kappa=0.2) == reward(30.0, 0.0, 0.0, -0.5, kappa=0.2)

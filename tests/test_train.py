@@ -164,6 +164,17 @@ def test_default_run_keeps_its_step_floor(tmp_path):
     assert len(rows) > 2 and steps[-1] >= 60 > steps[-2]
 
 
+def test_steer_cost_reaches_the_reward(aalborg):
+    # the default run trains on eq. 10 with the steering cost; --steer-cost 0: the paper's alone
+    for cost in (train.TrainConfig().steer_cost, 0.0):
+        cfg = train.TrainConfig(steer_cost=cost)
+        env = train.make_env(cfg, aalborg, "train", 10, 1)
+        env.reset(seed=0)
+        _, r, _, _, info = env.step([0.5, 1.0, 0.0])
+        assert info["reward_terms"]["steering"] == pytest.approx(-cost * info["speedX"] / 3.6 * 0.5)
+    assert train.TrainConfig().steer_cost > 0
+
+
 # ---- overtakes: ahead by race distance, and still ahead 3 s later ---------------------------
 
 def test_an_overtake_counts_once_it_held_3_seconds():
@@ -283,6 +294,7 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--opponents", "pro,pro,pro"], "--opponents: 4 to 39 names"),
                           (["--opponents", "pro,pro,pro,champion"], "--opponents: 4 to 39"),
                           (["--start-kmh", "400"], "--start-kmh must be in [0, 300]"),
+                          (["--steer-cost", "-0.1"], "--steer-cost must be at least 0"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
