@@ -450,9 +450,11 @@ LAUNCH_RPM = 4000.0
 SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
-# about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS). CALIBRATED
-# (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2 would.
-BRAKE_DECEL = 35.0
+# about 43 m/s^2 (BRAKE_TORQUE_DECEL), far beyond the tyres, so full brake is grip-limited (no
+# ABS). CALIBRATED (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2
+# would. Where the pedal's torque is past the tyres' grip along, the wheels lock: TORCS's
+# wheelSpinVel then reads 0 (brake 0.78 at 63 km/h, full brake at 93 km/h; 0.5 still rolls).
+BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
 # Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
 # A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
@@ -613,16 +615,19 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     return min(use, 1.0)
 
 
-def car_readings(car, steer):
+def car_readings(car, steer, brake=0.0):
     """SCR's readings of the car at its CG (SI): speed_x along the heading, speed_y to the left
     (m/s), the wheels' spin (rad/s: front right, front left, rear right, rear left, each from
-    its own rolling speed, the rear ones plus wheelspin)."""
+    its own rolling speed, the rear ones plus wheelspin; all 0 while the brake locks them:
+    brake x BRAKE_TORQUE_DECEL beyond the grip along, GRIP_ALONG / GRIP_ACROSS x a_limit)."""
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
     r, delta = car.yaw_rate, steer * STEER_LOCK
     front_side = (w + r * WHEELBASE) * math.sin(delta)
     rear_slip = WHEELSPIN_S * car.wheelspin
+    if brake * BRAKE_TORQUE_DECEL > car.a_limit * GRIP_ALONG / GRIP_ACROSS:
+        return u, w + r * CG_TO_REAR, (0.0, 0.0, 0.0, 0.0)
     wheel_spin = (((u + r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
                   ((u - r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
                   (u + r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR,
@@ -1196,7 +1201,7 @@ class TorcsEnv(gym.Env):
         self._piece = self._s = None
         self._time = self._steps = self._damage_seen = 0
         self._progress = [0.0] * (self._window + 1)     # distRaced over the no-progress window
-        obs, info = self._observe(0.0, 0.0)
+        obs, info = self._observe(0.0, 0.0, 0.0)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -1216,7 +1221,7 @@ class TorcsEnv(gym.Env):
         grip_use = self._advance(controls)
         self._time += self.control_dt
         self._steps += 1
-        obs, info = self._observe(controls[0][0], grip_use)
+        obs, info = self._observe(controls[0][0], controls[0][2], grip_use)
         r = float(eq10.total(info["reward_terms"]))
         if self.damage_penalty and info["damage"] > self._damage_seen:
             r = -1.0                                       # the reference's rule
@@ -1281,7 +1286,7 @@ class TorcsEnv(gym.Env):
                     pairs = list(zip(*(v.tolist() for v in self._pairs)))
         return grip_use
 
-    def _observe(self, steer, grip_use):
+    def _observe(self, steer, brake, grip_use):
         poses = np.array([car.pose for car in self._cars])
         rear = np.array([(c.x, c.y, c.yaw, c.vx, c.vy) for c in self._cars])
         self._piece, s, offset, heading = self.track.locate(poses[:, 0], poses[:, 1],
@@ -1309,7 +1314,7 @@ class TorcsEnv(gym.Env):
         half_across = 0.5 * (CAR_LENGTH * np.abs(np.sin(rel)) + CAR_WIDTH * np.abs(np.cos(rel)))
         self._for_drivers = (s, offset, heading, v_along, half_across, rear[:, :3])
         self._motion = (poses[:, 0], poses[:, 1], np.hypot(rear[:, 3], rear[:, 4]))
-        speed_x, speed_y, wheel_spin = car_readings(car, steer)
+        speed_x, speed_y, wheel_spin = car_readings(car, steer, brake)
         dist_raced = float(self._race[0] - self._race_start)
         self._progress[self._steps % len(self._progress)] = dist_raced
         laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM

@@ -20,7 +20,7 @@ def place(env, k, s, offset, speed=0.0):
     """Put car k (0 = ours) at arc length s and offset, heading along the track."""
     env._cars[k] = E.CarState(*env.track.point_at(s, offset), speed)
     env._piece = None
-    env._observe(0.0, 0.0)                         # the drivers see where the cars now are
+    env._observe(0.0, 0.0, 0.0)                    # the drivers see where the cars now are
 
 
 def hold_still(env):

@@ -283,6 +283,22 @@ def test_rangefinder_order_is_scrs_clockwise_from_off_the_axis():
             E.TorcsEnv(rangefinder_angles=bad)
 
 
+def test_wheels_read_0_while_the_brake_locks_them():
+    # TORCS's wheelSpinVel reads 0 for a locked wheel: here past the grip along, 2.9 g (plus
+    # downforce), for the pedal's torque of 43 m/s^2 at full brake, so from brake 0.66 at rest
+    for kmh, brake, locked in ((60.0, 0.9, True), (60.0, 0.5, False), (200.0, 1.0, False)):
+        car = E.CarState(0.0, 0.0, 0.0, kmh / 3.6)
+        E.car_advance(car, 0.0, 0.0, brake, 0.02)
+        weight = E.G + E.DOWNFORCE_PER_MASS * (kmh / 3.6) ** 2
+        assert (brake * 43.0 > 2.9 * weight) == locked
+        spins = E.car_readings(car, 0.0, brake)[2]
+        assert (max(spins) == 0.0) == locked and (min(spins) > 0.0) != locked
+    env = E.TorcsEnv()
+    env.reset(seed=0, options={"start_speed_kmh": 60.0})
+    assert env.step([0.0, 0.0, 1.0])[4]["wheelSpinVel"].tolist() == [0.0] * 4
+    assert min(env.step([0.0, 0.0, 0.0])[4]["wheelSpinVel"]) > 0.0
+
+
 def test_rangefinders_read_minus_one_off_the_track():
     env = E.TorcsEnv(track=rounded_square())
     env.reset(seed=0)
