@@ -24,6 +24,7 @@ resumes and the figures are printed and drawn without TORCS.
 | pulse | the same, but the steer held for one message, then 0 until PULSE_S |
 | fast step | the flying lap's program, then FAST_STEP_AT_M past the line (~150 km/h) a fixed steer and pedals for STEP_S |
 | weave | full throttle to v on the start straight (or the fast step's approach), then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
+| exit | LAP_SAFE_KMH into one of the tightest corners, then from its middle the throttle at EXIT_ACCEL and SimpleDriver's steer until EXIT_M past its end: does the rear step out? |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
 
@@ -103,6 +104,7 @@ WEAVES = tuple((v, steer, 1.0, 1.0, 1) for v in (90.0, 120.0) for steer in (0.3,
     tuple((110.0, steer, accel, 0.2, every) for every in (1, 2) for steer in (0.6, 0.9)
           for accel in (1.0, 0.2)) + tuple((0.0, steer, 1.0, 1.0, 2) for steer in (0.3, 0.6))
 WEAVE_S = 1.6
+EXIT_ACCEL, EXIT_M = 1.0, 60.0
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -210,6 +212,13 @@ def program(name, arg):
             if abs(g["trackPos"][0]) > 1.0 or d > end + CORNER_EXIT_M:
                 return None
             return hold_speed(g, v_test if d > start - CORNER_LEAD_M else LAP_SAFE_KMH)
+        if name == "exit":
+            start, end = arg
+            if abs(g["trackPos"][0]) > 1.0 or d > end + EXIT_M:
+                return None
+            if d < 0.5 * (start + end):
+                return hold_speed(g, LAP_SAFE_KMH)
+            return [simple_steer(g), EXIT_ACCEL, 0.0]
         if name == "lap":
             off, done = abs(g["trackPos"][0]) > 1.0, d > length + LAP_FROM_M + 10.0
             return None if off or done else hold_speed(g, arg)
@@ -328,6 +337,8 @@ def measure(where, runs, actors, prefix=None, save=lambda: None):
     records.update({f"pulse {x}": get(f"pulse {x}", "pulse", x) for x in PULSE_STEERS})
     records.update({fast_key(case): get(fast_key(case), "fast step", case) for case in FAST_STEPS})
     records.update({weave_key(*case): get(weave_key(*case), "weave", case) for case in WEAVES})
+    records.update({f"exit {c}": get(f"exit {c} {EXIT_ACCEL}", "exit", window)
+                    for c, window in corners(TRACK).items()})
     records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
     top = {}
     for corner, window in corners(TRACK).items():
@@ -512,6 +523,14 @@ def report(results, robots):
               f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / "
               f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
+    for corner, (start, end) in corners(TRACK).items():
+        exits = [[x for x in r[f"exit {corner}"] if distance_from_line(x[3], x[2]) >=
+                  0.5 * (start + end)] for r in (torcs, ours)]
+        print(f"  exit of corner {corner} at throttle {EXIT_ACCEL}: "
+              + " / ".join(f"{e[0][1]:.0f} -> {e[-1][1]:.0f} km/h in {e[-1][0] - e[0][0]:.1f} s"
+                           for e in exits) + ", widest speedY "
+              + " / ".join(f"{max(abs(x[9]) for x in e):.0f}" for e in exits) + " km/h, widest "
+              "|trackPos| " + " / ".join(f"{max(abs(x[4]) for x in e):.2f}" for e in exits))
     print()
     row("lap at 40 km/h: widest |trackPos|, corner 20",
         [widest_in(r["lap 40"], corners(TRACK)["20"]) for r in (torcs, ours)],
