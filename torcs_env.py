@@ -1056,7 +1056,7 @@ class TorcsEnv(gym.Env):
     | 1-19 | track: rangefinders to the track's edges, at SCR's clockwise angles (reference fan -45, -19, ..., 19, 45 degrees: index 1 looks 45 degrees LEFT, index 19 45 degrees right) | m, at most 200; all -1 off the track | / 200 |
     | 20 | trackPos: 0 on the axis, +1 left edge, -1 right edge | - | as is |
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
-    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left | rad/s | / 100 |
+    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; 0 while the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
