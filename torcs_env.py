@@ -399,6 +399,7 @@ MASS = 1150.0                               # Car: mass (kg), fuel included
 CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
+STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; steer.cpp's limit)
 TYRE_MU = 1.6                               # Wheels: mu
 # The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking) and
 # across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
@@ -478,11 +479,12 @@ SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's ra
 class CarState:
     """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
     the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
-    anticlockwise from +x) and yaw_rate; rear_slip the rear axle's modelled sideways slip (m/s,
-    to the left), wheelspin the drive the rear tyres could not pass on, shifting the time (s)
-    left of a gear change, a_limit the last substep's cornering limit (m/s^2)."""
+    anticlockwise from +x) and yaw_rate; steer the front wheels' angle (a fraction of the
+    lock); rear_slip the rear axle's modelled sideways slip (m/s, to the left), wheelspin the
+    drive the rear tyres could not pass on, shifting the time (s) left of a gear change,
+    a_limit the last substep's cornering limit (m/s^2)."""
     __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "rear_slip", "gear", "rpm",
-                 "wheelspin", "a_limit", "shifting")
+                 "wheelspin", "a_limit", "shifting", "steer")
 
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
@@ -491,7 +493,7 @@ class CarState:
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
         self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
-        self.shifting = 0.0
+        self.shifting, self.steer = 0.0, 0.0
 
     @property
     def pose(self):
@@ -551,6 +553,7 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     accel and brake in [0, 1], grip multiplies the tyres' mu (1 on tarmac), rolling is the
     surface's rolling drag per weight. Returns the grip used (1: on the ellipse, sliding).
 
+    0. The front wheels turn toward steer at most STEER_SPEED; the rest reads their angle.
     1. Drag slows the body along its velocity (the air, not the tyres).
     2. The engine (torque curve x throttle, through gear and final drive) drives the rear
        wheels, at most what the rear axle's share of the grip passes on (the rest spins them),
@@ -569,6 +572,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
        steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
     """
+    turn_most = STEER_SPEED * dt / STEER_LOCK
+    car.steer = steer = car.steer + min(max(steer - car.steer, -turn_most), turn_most)
     drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt
     vx, vy = car.vx * drag, car.vy * drag
     u = vx * math.cos(car.yaw) + vy * math.sin(car.yaw)          # speed along the heading
@@ -615,7 +620,7 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     return min(use, 1.0)
 
 
-def car_readings(car, steer, brake=0.0):
+def car_readings(car, brake=0.0):
     """SCR's readings of the car at its CG (SI): speed_x along the heading, speed_y to the left
     (m/s), the wheels' spin (rad/s: front right, front left, rear right, rear left, each from
     its own rolling speed, the rear ones plus wheelspin; all 0 while the brake locks them:
@@ -623,7 +628,7 @@ def car_readings(car, steer, brake=0.0):
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
-    r, delta = car.yaw_rate, steer * STEER_LOCK
+    r, delta = car.yaw_rate, car.steer * STEER_LOCK
     front_side = (w + r * WHEELBASE) * math.sin(delta)
     rear_slip = WHEELSPIN_S * car.wheelspin
     if brake * BRAKE_TORQUE_DECEL > car.a_limit * GRIP_ALONG / GRIP_ACROSS:
@@ -1314,7 +1319,7 @@ class TorcsEnv(gym.Env):
         half_across = 0.5 * (CAR_LENGTH * np.abs(np.sin(rel)) + CAR_WIDTH * np.abs(np.cos(rel)))
         self._for_drivers = (s, offset, heading, v_along, half_across, rear[:, :3])
         self._motion = (poses[:, 0], poses[:, 1], np.hypot(rear[:, 3], rear[:, 4]))
-        speed_x, speed_y, wheel_spin = car_readings(car, steer, brake)
+        speed_x, speed_y, wheel_spin = car_readings(car, brake)
         dist_raced = float(self._race[0] - self._race_start)
         self._progress[self._steps % len(self._progress)] = dist_raced
         laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM

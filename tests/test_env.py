@@ -127,8 +127,19 @@ def test_rear_slips_out_of_the_turn_at_speed():
             E.car_advance(car, 0.02, 0.1, 0.0, 0.02)
             drive = u / (car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
             car.vx, car.vy = car.vx * drive, car.vy * drive                  # hold u
-        speed_y = E.car_readings(car, 0.02)[1]
+        speed_y = E.car_readings(car)[1]
         assert speed_y == pytest.approx(car.yaw_rate * (1.42 - 0.002 * u ** 2), rel=0.02)
+
+
+def test_the_wheels_turn_at_most_360_degrees_a_second():
+    # car1-trb1's max steer speed, 360 deg/s: a substep of 0.02 s turns them 7.2 of the 21 deg
+    car = E.CarState(0.0, 0.0, 0.0, speed=20.0)
+    turned = []
+    for steer in (1.0, 1.0, 1.0, 1.0, -1.0, 0.1):
+        E.car_advance(car, steer, 0.0, 0.0, 0.02)
+        turned.append(car.steer)
+    step = 7.2 / 21.0
+    assert turned == pytest.approx([step, 2 * step, 1.0, 1.0, 1.0 - step, 1.0 - 2 * step])
 
 
 def test_grip_limit_is_an_ellipse_measured_from_the_motion():
@@ -160,7 +171,7 @@ def test_steered_front_tyres_pull_against_the_motion():
     along = []
     for steer in (1.0, 0.0):
         car = E.CarState(0.0, 0.0, 0.0, speed=u)
-        car.yaw_rate = r
+        car.yaw_rate, car.steer = r, steer              # the wheels already turned
         E.car_advance(car, steer, 0.0, 0.0, dt)
         along.append(car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
     u_air = u * (1 - E.DRAG_PER_MASS * u * dt)        # u once the air has slowed the body
@@ -213,7 +224,7 @@ def test_fast_car_braking_at_full_lock_slides_and_slow_car_does_not():
             slip[id(car)] = max(slip[id(car)], abs(w - car.rear_slip))    # beyond the model's
     assert slip[id(fast)] > 0.5 and slip[id(slow)] < 1e-9
     # the CG's speedY: the rear axle's modelled slip plus the turn about it
-    assert E.car_readings(slow, 0.25)[1] == pytest.approx(
+    assert E.car_readings(slow)[1] == pytest.approx(
         slow.rear_slip + slow.yaw_rate * E.CG_TO_REAR)
 
 
@@ -291,7 +302,7 @@ def test_wheels_read_0_while_the_brake_locks_them():
         E.car_advance(car, 0.0, 0.0, brake, 0.02)
         weight = E.G + E.DOWNFORCE_PER_MASS * (kmh / 3.6) ** 2
         assert (brake * 43.0 > 2.9 * weight) == locked
-        spins = E.car_readings(car, 0.0, brake)[2]
+        spins = E.car_readings(car, brake)[2]
         assert (max(spins) == 0.0) == locked and (min(spins) > 0.0) != locked
     env = E.TorcsEnv()
     env.reset(seed=0, options={"start_speed_kmh": 60.0})
