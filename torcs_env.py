@@ -453,8 +453,9 @@ SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
 # about 43 m/s^2 (BRAKE_TORQUE_DECEL), far beyond the tyres, so full brake is grip-limited (no
 # ABS). CALIBRATED (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2
-# would. Where the pedal's torque is past the tyres' grip along, the wheels lock: TORCS's
-# wheelSpinVel then reads 0 (brake 0.78 at 63 km/h, full brake at 93 km/h; 0.5 still rolls).
+# would. Where the pedal's torque is past the tyres' grip along, the wheels lock and slide:
+# TORCS's wheelSpinVel then reads 0, and its car slows alike at brake 0.7 and 0.8 from 60 km/h
+# (python benchmarks/real_torcs.py --torcs PREFIX: the lock programs).
 BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
 # Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
@@ -567,7 +568,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
        r_max = yaw_limit(accel, brake, u) as r / sqrt(1 + (r / r_max)^2)) says where the
        velocity should be after dt; the tyres must supply that acceleration. Beyond the
        friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
-       (g + downforce / m)^2 they give SLIDING_GRIP of the limit in its direction: the car
+       (g + downforce / m)^2, or with the wheels locked (brake x BRAKE_TORQUE_DECEL past the
+       grip along), they give at most SLIDING_GRIP of the limit in its direction: the car
        slides, its velocity lagging the heading.
     4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
        steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
@@ -609,7 +611,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     use = math.hypot((ax * cos_yaw + ay * sin_yaw) / a_along,
                      (ay * cos_yaw - ax * sin_yaw) / a_across)       # 1 on the ellipse
-    scale = 1.0 if use <= 1.0 else SLIDING_GRIP / use
+    locked = brake * BRAKE_TORQUE_DECEL > a_along       # the pedal's torque beats the tyres
+    scale = SLIDING_GRIP / max(use, SLIDING_GRIP) if locked or use > 1.0 else 1.0
     vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
     if scale < 1.0:
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt

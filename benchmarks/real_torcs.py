@@ -24,6 +24,7 @@ resumes and the figures are printed and drawn without TORCS.
 | pulse | the same, but the steer held for one message, then 0 until PULSE_S |
 | fast step | the flying lap's program, then FAST_STEP_AT_M past the line (~150 km/h) a fixed steer and pedals for STEP_S |
 | weave | full throttle to v on the start straight (or the fast step's approach), then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
+| lock v, brake | full throttle to v on the start straight, then the brake alone for LOCK_S: does wheelSpinVel read 0 (the wheels locked)? |
 | exit | LAP_SAFE_KMH into one of the tightest corners, then from its middle the throttle at EXIT_ACCEL and SimpleDriver's steer until EXIT_M past its end: does the rear step out? |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
@@ -105,6 +106,8 @@ WEAVES = tuple((v, steer, 1.0, 1.0, 1) for v in (90.0, 120.0) for steer in (0.3,
           for accel in (1.0, 0.2)) + tuple((0.0, steer, 1.0, 1.0, 2) for steer in (0.3, 0.6))
 WEAVE_S = 1.6
 EXIT_ACCEL, EXIT_M = 1.0, 60.0
+# and stops on the start straight: from each v the brake alone, held LOCK_S
+LOCK_KMH, LOCK_BRAKES, LOCK_S = (60.0, 90.0), (0.5, 0.6, 0.7, 0.8, 0.9, 1.0), 1.0
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -115,7 +118,7 @@ SETTINGS = (f"safe {LAP_SAFE_KMH} brake at {BRAKE_AT_M} corner {CORNER_LEAD_M}/{
             f" lap from {LAP_FROM_M} max steps {MAX_STEPS} pedals /5 /10 steer SimpleDriver"
             f" steps {STEP_KMH} {STEP_STEERS} {STEP_PEDALS} {STEP_S} {STEP_EDGE} flying steps"
             f" {FLYING_STEERS} {FLYING_STEP_M} pulses {PULSE_STEERS} {PULSE_S}"
-            f" angle speedY recorded")
+            f" angle speedY wheelSpinVel recorded")
 
 
 # ---- The controllers (the same for TORCS and ours) ----------------------------------------------
@@ -207,6 +210,12 @@ def program(name, arg):
             if name == "weave" and round(held / DT) // arg[4] % 2:     # a weave: its sign
                 steer, accel = -steer, arg[3]
             return None if done or abs(g["trackPos"][0]) > STEP_EDGE else [steer, accel, brake]
+        if name == "lock":
+            v_test, brake = arg
+            if "t" not in phase and v < v_test:
+                return [simple_steer(g), 1.0, 0.0]
+            phase.setdefault("t", t)
+            return None if t - phase["t"] >= LOCK_S - 1e-9 else [simple_steer(g), 0.0, brake]
         if name == "corner":
             (start, end), v_test = arg
             if abs(g["trackPos"][0]) > 1.0 or d > end + CORNER_EXIT_M:
@@ -269,7 +278,8 @@ def serve_until_closed(server):
 
 def run(where, decide, prefix=None):
     """Drive decide in TORCS or ours; one sample per message: t, speedX, distRaced,
-    distFromStart, trackPos, lastLapTime, the accel and brake answered, angle."""
+    distFromStart, trackPos, lastLapTime, the accel and brake answered, angle, speedY, and the
+    four wheelSpinVel."""
     record = []
 
     def driver(g):
@@ -278,7 +288,8 @@ def run(where, decide, prefix=None):
         record.append([round(t, 1)] + [round(g[k][0], 4) for k in (
             "speedX", "distRaced", "distFromStart", "trackPos", "lastLapTime")]
             + ([round(x, 4) for x in action[1:]] if action else [0.0, 0.0])
-            + [round(g["angle"][0], 4), round(g["speedY"][0], 4)])
+            + [round(g["angle"][0], 4), round(g["speedY"][0], 4)]
+            + [round(x, 4) for x in g["wheelSpinVel"]])
         return action
 
     def drive(host, port):
@@ -337,6 +348,8 @@ def measure(where, runs, actors, prefix=None, save=lambda: None):
     records.update({f"pulse {x}": get(f"pulse {x}", "pulse", x) for x in PULSE_STEERS})
     records.update({fast_key(case): get(fast_key(case), "fast step", case) for case in FAST_STEPS})
     records.update({weave_key(*case): get(weave_key(*case), "weave", case) for case in WEAVES})
+    records.update({lock_key(v, b): get(lock_key(v, b), "lock", (v, b))
+                    for v in LOCK_KMH for b in LOCK_BRAKES})
     records.update({f"exit {c}": get(f"exit {c} {EXIT_ACCEL}", "exit", window)
                     for c, window in corners(TRACK).items()})
     records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
@@ -393,6 +406,19 @@ def step_key(v, steer, accel, brake):
 
 def weave_key(v, steer, accel, accel_right, every):
     return f"weave {v:.0f} {steer} {accel} {accel_right} every {every} for {WEAVE_S}"
+
+
+def lock_key(v, brake):
+    return f"lock {v:.0f} {brake} for {LOCK_S}"
+
+
+def lightest_lock(records, v):
+    """The lightest of LOCK_BRAKES from v km/h at which some wheel reads 0 while braked, and
+    the lightest at which all four do (None: none did)."""
+    def locked(brake, wheels):
+        braked = [r[10:14] for r in step_start(records[lock_key(v, brake)], v)[1:]]
+        return any(wheels(abs(w) < 1e-3 for w in r) for r in braked)
+    return tuple(next((b for b in LOCK_BRAKES if locked(b, wheels)), None) for wheels in (any, all))
 
 
 def fast_key(case):
@@ -523,6 +549,11 @@ def report(results, robots):
               f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / "
               f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
+    for v in LOCK_KMH:
+        print(f"  the brake alone from {v:.0f} km/h: the lightest that locks a wheel / all four "
+              f"(wheelSpinVel 0) " + " / ".join(
+                  ", ".join("none" if b is None else f"{b}" for b in lightest_lock(r, v))
+                  for r in (torcs, ours)))
     for corner, (start, end) in corners(TRACK).items():
         exits = [[x for x in r[f"exit {corner}"] if distance_from_line(x[3], x[2]) >=
                   0.5 * (start + end)] for r in (torcs, ours)]

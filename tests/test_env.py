@@ -310,6 +310,22 @@ def test_wheels_read_0_while_the_brake_locks_them():
     assert min(env.step([0.0, 0.0, 0.0])[4]["wheelSpinVel"]) > 0.0
 
 
+def test_locked_wheels_slide_at_the_sliding_grip():
+    # past the lock (brake 0.71 at 60 km/h) the tyres slide: 0.8 of the grip along, whatever the
+    # pedal (TORCS's car slows alike at brake 0.7 and 0.8); below it the pedal's 35 m/s^2 a unit
+    u, dt = 60.0 / 3.6, 0.02
+    u_air = u * (1 - E.DRAG_PER_MASS * u * dt)            # the air slows the body first
+    slowed = {}
+    for brake in (0.5, 0.75, 0.9):
+        car = E.CarState(0.0, 0.0, 0.0, u)
+        E.car_advance(car, 0.0, 0.0, brake, dt)
+        slowed[brake] = (u_air - car.vx) / dt
+    sliding = 0.8 * 2.9 * (E.G + E.DOWNFORCE_PER_MASS * u_air ** 2)      # at the slowed speed
+    assert slowed[0.75] == pytest.approx(sliding, rel=1e-9)
+    assert slowed[0.9] == pytest.approx(sliding, rel=1e-9)
+    assert 0.5 * 35.0 < slowed[0.5] < 0.5 * 35.0 + 1.0      # + rolling drag and engine braking
+
+
 def test_rangefinders_read_minus_one_off_the_track():
     env = E.TorcsEnv(track=rounded_square())
     env.reset(seed=0)
