@@ -457,6 +457,11 @@ SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # TORCS's wheelSpinVel then reads 0, and its car slows alike at brake 0.7 and 0.8 from 60 km/h
 # (python benchmarks/real_torcs.py --torcs PREFIX: the lock programs).
 BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
+# CALIBRATED (the brake alone from 60, 90 and 150 km/h): short of the lock a braked wheel turns
+# slower than it rolls, by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
+# torque over the grip along: a few per cent at a light pedal, all of it (locked) at x = 1;
+# the rear wheels slip REAR_BRAKE_SLIP of the front ones' ratio.
+BRAKE_SLIP, REAR_BRAKE_SLIP = 0.08, 0.33
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
 # Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
 # A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
@@ -626,20 +631,25 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
 def car_readings(car, brake=0.0):
     """SCR's readings of the car at its CG (SI): speed_x along the heading, speed_y to the left
     (m/s), the wheels' spin (rad/s: front right, front left, rear right, rear left, each from
-    its own rolling speed, the rear ones plus wheelspin; all 0 while the brake locks them:
-    brake x BRAKE_TORQUE_DECEL beyond the grip along, GRIP_ALONG / GRIP_ACROSS x a_limit)."""
+    its own rolling speed, the rear ones plus wheelspin, slowed by the brake's slip; all 0
+    while the brake locks them: brake x BRAKE_TORQUE_DECEL beyond the grip along,
+    GRIP_ALONG / GRIP_ACROSS x a_limit)."""
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
     r, delta = car.yaw_rate, car.steer * STEER_LOCK
     front_side = (w + r * WHEELBASE) * math.sin(delta)
     rear_slip = WHEELSPIN_S * car.wheelspin
-    if brake * BRAKE_TORQUE_DECEL > car.a_limit * GRIP_ALONG / GRIP_ACROSS:
+    share = brake * BRAKE_TORQUE_DECEL / (car.a_limit * GRIP_ALONG / GRIP_ACROSS)
+    if share >= 1.0:
         return u, w + r * CG_TO_REAR, (0.0, 0.0, 0.0, 0.0)
-    wheel_spin = (((u + r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
-                  ((u - r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
-                  (u + r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR,
-                  (u - r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR)
+    slip = BRAKE_SLIP * share / (1.0 - share + BRAKE_SLIP * share)
+    front = (1.0 - slip) / WHEEL_RADIUS_FRONT
+    rear = (1.0 - REAR_BRAKE_SLIP * slip) / WHEEL_RADIUS_REAR
+    wheel_spin = (((u + r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) * front,
+                  ((u - r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) * front,
+                  (u + r * WHEEL_Y_REAR + rear_slip) * rear,
+                  (u - r * WHEEL_Y_REAR + rear_slip) * rear)
     return u, w + r * CG_TO_REAR, wheel_spin
 
 

@@ -118,7 +118,7 @@ SETTINGS = (f"safe {LAP_SAFE_KMH} brake at {BRAKE_AT_M} corner {CORNER_LEAD_M}/{
             f" lap from {LAP_FROM_M} max steps {MAX_STEPS} pedals /5 /10 steer SimpleDriver"
             f" steps {STEP_KMH} {STEP_STEERS} {STEP_PEDALS} {STEP_S} {STEP_EDGE} flying steps"
             f" {FLYING_STEERS} {FLYING_STEP_M} pulses {PULSE_STEERS} {PULSE_S}"
-            f" angle speedY wheelSpinVel recorded")
+            f" angle speedY wheelSpinVel steer recorded")
 
 
 # ---- The controllers (the same for TORCS and ours) ----------------------------------------------
@@ -278,8 +278,8 @@ def serve_until_closed(server):
 
 def run(where, decide, prefix=None):
     """Drive decide in TORCS or ours; one sample per message: t, speedX, distRaced,
-    distFromStart, trackPos, lastLapTime, the accel and brake answered, angle, speedY, and the
-    four wheelSpinVel."""
+    distFromStart, trackPos, lastLapTime, the accel and brake answered, angle, speedY, the
+    four wheelSpinVel, and the steer answered."""
     record = []
 
     def driver(g):
@@ -289,7 +289,8 @@ def run(where, decide, prefix=None):
             "speedX", "distRaced", "distFromStart", "trackPos", "lastLapTime")]
             + ([round(x, 4) for x in action[1:]] if action else [0.0, 0.0])
             + [round(g["angle"][0], 4), round(g["speedY"][0], 4)]
-            + [round(x, 4) for x in g["wheelSpinVel"]])
+            + [round(x, 4) for x in g["wheelSpinVel"]]
+            + [round(action[0], 4) if action else 0.0])
         return action
 
     def drive(host, port):
@@ -413,10 +414,11 @@ def lock_key(v, brake):
 
 
 def lightest_lock(records, v):
-    """The lightest of LOCK_BRAKES from v km/h at which some wheel reads 0 while braked, and
-    the lightest at which all four do (None: none did)."""
+    """The lightest of LOCK_BRAKES from v km/h at which some wheel reads 0 while braked (and
+    faster than 10 km/h: a car at rest reads 0 too), and the lightest at which all four do
+    (None: none did)."""
     def locked(brake, wheels):
-        braked = [r[10:14] for r in step_start(records[lock_key(v, brake)], v)[1:]]
+        braked = [r[10:14] for r in step_start(records[lock_key(v, brake)], v)[1:] if r[1] > 10]
         return any(wheels(abs(w) < 1e-3 for w in r) for r in braked)
     return tuple(next((b for b in LOCK_BRAKES if locked(b, wheels)), None) for wheels in (any, all))
 
@@ -466,6 +468,13 @@ def lap_times(record):
 
 def off_track_at(record):
     return next((distance_from_line(r[3], r[2]) for r in record if abs(r[4]) > 1.0), None)
+
+
+def steer_change(record, above_kmh=130.0):
+    """The mean |change of steer| from one message to the next while faster than above_kmh
+    (None if never): how much the driver weaves at speed."""
+    changes = [abs(b[14] - a[14]) for a, b in zip(record, record[1:]) if a[1] > above_kmh]
+    return statistics.mean(changes) if changes else None
 
 
 def widest_in(record, window):
@@ -583,6 +592,9 @@ def report(results, robots):
                 lambda x: "-" if x is None else f"{x:.2f}")
         row("   off the track at (m from the line)", [off_track_at(r[key]) for r in (torcs, ours)],
             lambda x: "stays on" if x is None else f"{x:.0f}")
+        row("   steer change a message above 130 km/h",
+            [steer_change(r[key]) for r in (torcs, ours)],
+            lambda x: "-" if x is None else f"{x:.2f}")
     if robots:
         print(f"\nTORCS's robots alone on Aalborg, {ROBOT_RACES} races of 3 laps each (s):")
         for name, races in robots.items():

@@ -310,6 +310,23 @@ def test_wheels_read_0_while_the_brake_locks_them():
     assert min(env.step([0.0, 0.0, 0.0])[4]["wheelSpinVel"]) > 0.0
 
 
+def test_braked_wheels_turn_slower_than_they_roll():
+    # short of the lock a braked wheel slips: 0.08 x / (1 - x + 0.08 x) of its rolling speed,
+    # x the pedal's 43 m/s^2 a unit over the grip along; the rear wheels a third as much
+    u, dt = 150.0 / 3.6, 0.02
+    for brake in (0.0, 0.3, 0.6):
+        car = E.CarState(0.0, 0.0, 0.0, u)
+        E.car_advance(car, 0.0, 0.0, brake, dt)
+        u_air = u * (1 - E.DRAG_PER_MASS * u * dt)
+        x = brake * 43.0 / (2.9 * (E.G + E.DOWNFORCE_PER_MASS * u_air ** 2))
+        slip = 0.08 * x / (1 - x + 0.08 * x)
+        speed_x, _, spins = E.car_readings(car, brake)
+        assert spins[0] * E.WHEEL_RADIUS_FRONT == pytest.approx(speed_x * (1 - slip), rel=1e-9)
+        assert spins[3] * E.WHEEL_RADIUS_REAR == pytest.approx(speed_x * (1 - 0.33 * slip),
+                                                               rel=1e-9)
+    assert 0.10 < slip < 0.15                      # at 0.6 from 150 km/h; TORCS's fronts 0.09-0.22
+
+
 def test_locked_wheels_slide_at_the_sliding_grip():
     # past the lock (brake 0.71 at 60 km/h) the tyres slide: 0.8 of the grip along, whatever the
     # pedal (TORCS's car slows alike at brake 0.7 and 0.8); below it the pedal's 35 m/s^2 a unit
