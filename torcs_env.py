@@ -454,8 +454,8 @@ SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # about 43 m/s^2 (BRAKE_TORQUE_DECEL), far beyond the tyres, so full brake is grip-limited (no
 # ABS). CALIBRATED (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2
 # would. Where the pedal's torque is past the tyres' grip along, the wheels lock and slide:
-# TORCS's wheelSpinVel then reads 0, and its car slows alike at brake 0.7 and 0.8 from 60 km/h
-# (python benchmarks/real_torcs.py --torcs PREFIX: the lock programs).
+# TORCS's wheelSpinVel then reads 0, and its car slows alike whatever the pedal past that
+# (python benchmarks/real_torcs.py: the lock programs).
 BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
 # CALIBRATED (the brake alone from 60, 90 and 150 km/h): short of the lock a braked wheel turns
 # slower than it rolls, by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
@@ -751,7 +751,7 @@ class DriverSkill(NamedTuple):
 
 
 # Lap times alone on Aalborg (benchmarks/opponents.py) from 96 to 113 s; TORCS's robots with this
-# car lap real TORCS's Aalborg in 86-92 s (benchmarks/real_torcs.py) on racing lines, which
+# car lap real TORCS's Aalborg in 83-92 s (benchmarks/real_torcs.py) on racing lines, which
 # these lane-keeping drivers do not take: pro is 5% slower than the slowest robot, inferno.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 0.85, 0.90, 330.0, 0.30, 3),
@@ -1074,7 +1074,7 @@ class TorcsEnv(gym.Env):
     | 1-19 | track: rangefinders to the track's edges, at SCR's clockwise angles (reference fan -45, -19, ..., 19, 45 degrees: index 1 looks 45 degrees LEFT, index 19 45 degrees right) | m, at most 200; all -1 off the track | / 200 |
     | 20 | trackPos: 0 on the axis, +1 left edge, -1 right edge | - | as is |
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
-    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; 0 while the brake locks them | rad/s | / 100 |
+    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)

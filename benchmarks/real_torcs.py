@@ -24,7 +24,7 @@ resumes and the figures are printed and drawn without TORCS.
 | pulse | the same, but the steer held for one message, then 0 until PULSE_S |
 | fast step | the flying lap's program, then FAST_STEP_AT_M past the line (~150 km/h) a fixed steer and pedals for STEP_S |
 | weave | full throttle to v on the start straight (or the fast step's approach), then a steer whose sign flips every message or two for WEAVE_S (the throttle may differ left and right) |
-| lock v, brake | full throttle to v on the start straight, then the brake alone for LOCK_S: does wheelSpinVel read 0 (the wheels locked)? |
+| lock v, brake | full throttle to v on the start straight (or the fast step's approach), then the brake alone for LOCK_S: how much slower than they roll do the wheels turn, and do they lock (wheelSpinVel 0)? |
 | exit | LAP_SAFE_KMH into one of the tightest corners, then from its middle the throttle at EXIT_ACCEL and SimpleDriver's steer until EXIT_M past its end: does the rear step out? |
 | lap v | one lap at a constant target speed v |
 | actor | each --actor (default: the committed actor), 2 laps |
@@ -52,7 +52,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import scr  # noqa: E402
-from torcs_env import STEER_LOCK, Track  # noqa: E402
+from torcs_env import STEER_LOCK, WHEEL_RADIUS_FRONT, Track  # noqa: E402
 
 TORCS_RACE = Path("share/games/torcs/config/raceman/quickrace.xml")    # the copy -T reads
 RACE_XML = """<?xml version="1.0" encoding="UTF-8"?>
@@ -106,8 +106,9 @@ WEAVES = tuple((v, steer, 1.0, 1.0, 1) for v in (90.0, 120.0) for steer in (0.3,
           for accel in (1.0, 0.2)) + tuple((0.0, steer, 1.0, 1.0, 2) for steer in (0.3, 0.6))
 WEAVE_S = 1.6
 EXIT_ACCEL, EXIT_M = 1.0, 60.0
-# and stops on the start straight: from each v the brake alone, held LOCK_S
-LOCK_KMH, LOCK_BRAKES, LOCK_S = (60.0, 90.0), (0.5, 0.6, 0.7, 0.8, 0.9, 1.0), 1.0
+# and stops: from each v on the start straight (v 0: FAST_STEP_AT_M past the line on the flying
+# lap) the brake alone, held LOCK_S
+LOCK_KMH, LOCK_BRAKES, LOCK_S = (60.0, 90.0, 0.0), (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0), 1.0
 LAP_TARGETS_KMH = (40.0, 50.0, 60.0, 70.0)
 # (robot, driver index): car1-trb1's entry in each robot's own file; damned drives its own car
 ROBOTS = (("bt", 2), ("berniw", 3), ("olethros", 2), ("inferno", 3), ("damned", 0))
@@ -195,7 +196,7 @@ def program(name, arg):
                 return brake_to_rest(g, t)
             return flying_lap(g, d)
         if name in ("flying step", "pulse") and d < length - FLYING_STEP_M or \
-                (name == "fast step" or name == "weave" and not arg[0]) and \
+                (name == "fast step" or name in ("weave", "lock") and not arg[0]) and \
                 d < length + FAST_STEP_AT_M:
             return flying_lap(g, d)
         if name in ("step", "flying step", "pulse", "fast step", "weave"):  # fixed steer, pedals
@@ -413,14 +414,26 @@ def lock_key(v, brake):
     return f"lock {v:.0f} {brake} for {LOCK_S}"
 
 
+def braked(records, v, brake):
+    """The samples of a lock program after its first braked message, while faster than 10 km/h
+    (a car at rest reads 0 too)."""
+    start = step_start(records[lock_key(v, brake)], v or None, FAST_STEP_AT_M)
+    return [r for r in start[1:] if r[1] > 10.0]
+
+
 def lightest_lock(records, v):
-    """The lightest of LOCK_BRAKES from v km/h at which some wheel reads 0 while braked (and
-    faster than 10 km/h: a car at rest reads 0 too), and the lightest at which all four do
-    (None: none did)."""
+    """The lightest of LOCK_BRAKES from v km/h at which some wheel reads 0 while braked, and
+    the lightest at which all four do (None: none did)."""
     def locked(brake, wheels):
-        braked = [r[10:14] for r in step_start(records[lock_key(v, brake)], v)[1:] if r[1] > 10]
-        return any(wheels(abs(w) < 1e-3 for w in r) for r in braked)
+        return any(wheels(abs(w) < 1e-3 for w in r[10:14]) for r in braked(records, v, brake))
     return tuple(next((b for b in LOCK_BRAKES if locked(b, wheels)), None) for wheels in (any, all))
+
+
+def front_slip(records, v, brake):
+    """The front wheels' mean spin over their rolling speed (speedX over the radius) while
+    braked: 1 rolling, 0 locked."""
+    return statistics.mean(0.5 * (r[10] + r[11]) * WHEEL_RADIUS_FRONT / (r[1] / 3.6)
+                           for r in braked(records, v, brake))
 
 
 def fast_key(case):
@@ -559,8 +572,11 @@ def report(results, robots):
               f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
     for v in LOCK_KMH:
-        print(f"  the brake alone from {v:.0f} km/h: the lightest that locks a wheel / all four "
-              f"(wheelSpinVel 0) " + " / ".join(
+        where = f"{v:.0f} km/h" if v else f"{FAST_STEP_AT_M:.0f} m past the line"
+        print(f"  the brake alone from {where}: the front wheels' spin over their rolling speed "
+              + ", ".join(f"{b}: " + " / ".join(f"{front_slip(r, v, b):.2f}" for r in (torcs, ours))
+                          for b in LOCK_BRAKES)
+              + "; the lightest that locks a wheel, all four (wheelSpinVel 0) " + " / ".join(
                   ", ".join("none" if b is None else f"{b}" for b in lightest_lock(r, v))
                   for r in (torcs, ours)))
     for corner, (start, end) in corners(TRACK).items():

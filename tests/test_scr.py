@@ -5,7 +5,6 @@ them; the one short timeout is the server's, where no answer is ever sent."""
 import math
 import socket
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ import scr
 import torcs_env as E
 from ddpg import DDPG
 
-ACTOR = Path(__file__).resolve().parents[1] / "results" / "actor_aalborg.pt"
 LONG = 60.0   # s: a wait that only a dead peer reaches
 # scr_server.cpp's order of the groups, written out here, not taken from scr.py
 ORDER = ["angle", "curLapTime", "damage", "distFromStart", "totalDistFromStart", "distRaced",
@@ -290,24 +288,31 @@ def test_server_refuses_a_bad_track(tmp_path):
 
 
 # ---- The client ---------------------------------------------------------------------------------
-@pytest.mark.skipif(not ACTOR.exists(), reason="needs results/actor_aalborg.pt")
+def simple_driver(groups):
+    """SCR's SimpleDriver at 50 km/h: a driver whose lap small roundings do not change (an
+    actor's may part from its course after a few hundred metres of 6-digit messages)."""
+    steer = (groups["angle"][0] - 0.5 * groups["trackPos"][0]) / E.STEER_LOCK
+    error = 50.0 - groups["speedX"][0]
+    return [float(np.clip(steer, -1, 1)), float(np.clip(error / 5, 0, 1)),
+            float(np.clip(-error / 10, 0, 1))]
+
+
 def test_client_laps_our_server_as_the_environment(server):
     s = server(laps=1)
-    agent = DDPG.load_actor(str(ACTOR))
-    lines = []
-    client = scr.ScrClient(scr.actor_driver(agent), "127.0.0.1", s.port, silence_s=LONG,
-                           log=lines.append)
+    client = scr.ScrClient(simple_driver, "127.0.0.1", s.port, silence_s=LONG,
+                           log=lambda line: None)
     summary = client.drive()
     client.close()
     env = E.TorcsEnv(max_laps=1)
-    obs, _ = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     done = False
     while not done:
-        obs, _, terminated, truncated, info = env.step(agent.act(obs, explore=False))
+        action = simple_driver({k: [info[k]] for k in ("angle", "trackPos", "speedX")})
+        _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
     assert info["end_reason"] == "max_laps"
     assert summary["end"] == "shutdown by the server" and len(summary["lap_times"]) == 1
-    assert summary["lap_times"][0] == pytest.approx(info["lap_times"][0], rel=0.02)
+    assert summary["lap_times"][0] == pytest.approx(info["lap_times"][0], rel=1e-3)
     assert s.result[0]["lap_times"][0] == pytest.approx(summary["lap_times"][0], abs=1e-3)
 
 
