@@ -213,10 +213,9 @@ def program(name, arg):
                 return None
             return hold_speed(g, v_test if d > start - CORNER_LEAD_M else LAP_SAFE_KMH)
         if name == "exit":
-            start, end = arg
-            if abs(g["trackPos"][0]) > 1.0 or d > end + EXIT_M:
+            if abs(g["trackPos"][0]) > 1.0 or d > arg[1] + EXIT_M:
                 return None
-            if d < 0.5 * (start + end):
+            if d < exit_from(arg):
                 return hold_speed(g, LAP_SAFE_KMH)
             return [simple_steer(g), EXIT_ACCEL, 0.0]
         if name == "lap":
@@ -337,7 +336,7 @@ def measure(where, runs, actors, prefix=None, save=lambda: None):
     records.update({f"pulse {x}": get(f"pulse {x}", "pulse", x) for x in PULSE_STEERS})
     records.update({fast_key(case): get(fast_key(case), "fast step", case) for case in FAST_STEPS})
     records.update({weave_key(*case): get(weave_key(*case), "weave", case) for case in WEAVES})
-    records.update({f"exit {c}": get(f"exit {c} {EXIT_ACCEL}", "exit", window)
+    records.update({exit_key(c): get(exit_key(c), "exit", window)
                     for c, window in corners(TRACK).items()})
     records.update({f"actor {a.name}": get(f"actor {a.digest}", "actor", a) for a in actors})
     top = {}
@@ -393,6 +392,15 @@ def step_key(v, steer, accel, brake):
 
 def weave_key(v, steer, accel, accel_right, every):
     return f"weave {v:.0f} {steer} {accel} {accel_right} every {every} for {WEAVE_S}"
+
+
+def exit_key(corner):
+    return f"exit {corner} {EXIT_ACCEL} to {EXIT_M:.0f}"
+
+
+def exit_from(window):
+    """s (m from the line) where a corner's exit program opens the throttle: its middle."""
+    return 0.5 * (window[0] + window[1])
 
 
 def fast_key(case):
@@ -523,9 +531,9 @@ def report(results, robots):
               f"{case[3]} (left / right), {WEAVE_S} s: heading swings {swing[0]:.2f} / "
               f"{swing[1]:.2f} rad, widest speedY "
               + " / ".join(f"{max(abs(r[9]) for r in w):.0f}" for w in weaves) + " km/h")
-    for corner, (start, end) in corners(TRACK).items():
-        exits = [[x for x in r[f"exit {corner}"] if distance_from_line(x[3], x[2]) >=
-                  0.5 * (start + end)] for r in (torcs, ours)]
+    for corner, window in corners(TRACK).items():
+        exits = [[x for x in r[exit_key(corner)] if distance_from_line(x[3], x[2]) >=
+                  exit_from(window)] for r in (torcs, ours)]
         print(f"  exit of corner {corner} at throttle {EXIT_ACCEL}: "
               + " / ".join(f"{e[0][1]:.0f} -> {e[-1][1]:.0f} km/h in {e[-1][0] - e[0][0]:.1f} s"
                            for e in exits) + ", widest speedY "
