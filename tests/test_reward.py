@@ -83,6 +83,9 @@ def test_reward_terms_defaults_are_the_reference_weights():
 def test_steering_cost_is_off_by_default_and_grows_with_speed_and_steer():
     # Not the paper's: -kappa Vx |steer|, 0 unless kappa is given, either sign of steer alike
     assert reward_terms(30.0, 0.0, 0.0, steer=0.7)["steering"] == 0.0
+    assert reward(30.0, 0.0, 0.0, steer=0.7) == 30.0                      # kappa 0 by default
+    assert reward_terms(30.0, 0.0, 0.0, kappa=0.2)["steering"] == 0.0     # steer 0 by default
+    assert reward(30.0, 0.0, 0.0, kappa=0.2) == 30.0
     t = reward_terms(30.0, 0.0, 0.0, steer=-0.5, kappa=0.2)
     assert t["steering"] == pytest.approx(-0.2 * 30 * 0.5)
     assert reward(30.0, 0.0, 0.0, steer=-0.5, kappa=0.2) == pytest.approx(30.0 - 3.0)
