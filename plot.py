@@ -1,6 +1,6 @@
 """§4.2's figures, drawn from train.py's run folders, and the measured checks of its claims.
 
-    python plot.py [RUN_DIR ...]    # default: the newest folder in runs/, else results/seed0
+    python plot.py [RUN_DIR ...]    # default: the newest folder in runs/, else the one in results/
 
 writes into the (first) run folder, with no display needed:
     fig5_training.png  Figure 5, "Model performance in episodes": the paper's three rows of
@@ -290,10 +290,10 @@ def race_gif(track, race, dt, out, every=5, view_m=70.0):
 
 # -------- Command line ---------------------------------------------------------------------------
 def default_run_dirs():
-    """The newest train.py folder in runs/, else results/seed0, else whatever results/ holds."""
+    """The newest train.py folder in runs/, else the committed one in results/."""
     newest = sorted(Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)[-1:]
     results = Path(__file__).resolve().parent / "results"
-    shipped = sorted(results.glob("*/config.json"), key=lambda p: p.parent.name != "seed0")[:1]
+    shipped = sorted(results.glob("*/config.json"))[:1]
     if not newest + shipped:
         raise SystemExit("no run folder in runs/ or results/: give RUN_DIR")
     return [(newest + shipped)[0].parent]
