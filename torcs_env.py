@@ -399,6 +399,7 @@ MASS = 1150.0                               # Car: mass (kg), fuel included
 CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
+STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; steer.cpp's limit)
 TYRE_MU = 1.6                               # Wheels: mu
 # The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking) and
 # across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
@@ -417,14 +418,14 @@ GRIP_SPINNING = 1.7
 # YAW_LIMIT_RAD_S, over 1 + YAW_LIMIT_POWER_S_PER_M accel u under power; braked, the front
 # tyres lose it as 1 - (brake / lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower
 # against an open one. The rear tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate),
-# reached with a lag of REAR_SLIP_LAG_S, so that above 27 m/s the CG's speedY points out of the
-# turn, as TORCS's does.
+# so that above 27 m/s the CG's speedY points out of the turn, as TORCS's does, reached with a
+# lag of REAR_SLIP_LAG_S (the speedY of weaves and one-message pulses).
 UNDERSTEER_MS = 90.0
 POWER_UNDERSTEER = 1.7
 YAW_LIMIT_RAD_S = 1.3
 YAW_LIMIT_POWER_S_PER_M = 0.03
 FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
-REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.25
+REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.05
 # Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
 WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
@@ -450,9 +451,17 @@ LAUNCH_RPM = 4000.0
 SHIFT_S = 0.15                              # Gearbox: shift time, without drive
 # Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
 # the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
-# about 43 m/s^2, far beyond the tyres, so full brake is grip-limited (no ABS). CALIBRATED
-# (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2 would.
-BRAKE_DECEL = 35.0
+# about 43 m/s^2 (BRAKE_TORQUE_DECEL), far beyond the tyres, so full brake is grip-limited (no
+# ABS). CALIBRATED (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2
+# would. Where the pedal's torque is past the tyres' grip along, the wheels lock and slide:
+# TORCS's wheelSpinVel then reads 0, and its car slows alike whatever the pedal past that
+# (python benchmarks/real_torcs.py: the lock programs).
+BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
+# CALIBRATED (the brake alone from 60, 90 and 150 km/h): short of the lock a braked wheel turns
+# slower than it rolls, by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
+# torque over the grip along: a few per cent at a light pedal, all of it (locked) at x = 1;
+# the rear wheels slip REAR_BRAKE_SLIP of the front ones' ratio.
+BRAKE_SLIP, REAR_BRAKE_SLIP = 0.08, 0.33
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
 # Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
 # A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
@@ -476,11 +485,12 @@ SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's ra
 class CarState:
     """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
     the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
-    anticlockwise from +x) and yaw_rate; rear_slip the rear axle's modelled sideways slip (m/s,
-    to the left), wheelspin the drive the rear tyres could not pass on, shifting the time (s)
-    left of a gear change, a_limit the last substep's cornering limit (m/s^2)."""
+    anticlockwise from +x) and yaw_rate; steer the front wheels' angle (a fraction of the
+    lock); rear_slip the rear axle's modelled sideways slip (m/s, to the left), wheelspin the
+    drive the rear tyres could not pass on, shifting the time (s) left of a gear change,
+    a_limit the last substep's cornering limit (m/s^2)."""
     __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "rear_slip", "gear", "rpm",
-                 "wheelspin", "a_limit", "shifting")
+                 "wheelspin", "a_limit", "shifting", "steer")
 
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
@@ -489,7 +499,7 @@ class CarState:
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
         self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
-        self.shifting = 0.0
+        self.shifting, self.steer = 0.0, 0.0
 
     @property
     def pose(self):
@@ -549,6 +559,7 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     accel and brake in [0, 1], grip multiplies the tyres' mu (1 on tarmac), rolling is the
     surface's rolling drag per weight. Returns the grip used (1: on the ellipse, sliding).
 
+    0. The front wheels turn toward steer at most STEER_SPEED; the rest reads their angle.
     1. Drag slows the body along its velocity (the air, not the tyres).
     2. The engine (torque curve x throttle, through gear and final drive) drives the rear
        wheels, at most what the rear axle's share of the grip passes on (the rest spins them),
@@ -562,11 +573,14 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
        r_max = yaw_limit(accel, brake, u) as r / sqrt(1 + (r / r_max)^2)) says where the
        velocity should be after dt; the tyres must supply that acceleration. Beyond the
        friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
-       (g + downforce / m)^2 they give SLIDING_GRIP of the limit in its direction: the car
+       (g + downforce / m)^2, or with the wheels locked (brake x BRAKE_TORQUE_DECEL past the
+       grip along), they give at most SLIDING_GRIP of the limit in its direction: the car
        slides, its velocity lagging the heading.
     4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
        steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
     """
+    turn_most = STEER_SPEED * dt / STEER_LOCK
+    car.steer = steer = car.steer + min(max(steer - car.steer, -turn_most), turn_most)
     drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt
     vx, vy = car.vx * drag, car.vy * drag
     u = vx * math.cos(car.yaw) + vy * math.sin(car.yaw)          # speed along the heading
@@ -602,7 +616,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     use = math.hypot((ax * cos_yaw + ay * sin_yaw) / a_along,
                      (ay * cos_yaw - ax * sin_yaw) / a_across)       # 1 on the ellipse
-    scale = 1.0 if use <= 1.0 else SLIDING_GRIP / use
+    locked = brake * BRAKE_TORQUE_DECEL > a_along       # the pedal's torque beats the tyres
+    scale = SLIDING_GRIP / max(use, SLIDING_GRIP) if locked or use > 1.0 else 1.0
     vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
     if scale < 1.0:
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt
@@ -613,20 +628,28 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     return min(use, 1.0)
 
 
-def car_readings(car, steer):
+def car_readings(car, brake=0.0):
     """SCR's readings of the car at its CG (SI): speed_x along the heading, speed_y to the left
     (m/s), the wheels' spin (rad/s: front right, front left, rear right, rear left, each from
-    its own rolling speed, the rear ones plus wheelspin)."""
+    its own rolling speed, the rear ones plus wheelspin, slowed by the brake's slip; all 0
+    while the brake locks them: brake x BRAKE_TORQUE_DECEL beyond the grip along,
+    GRIP_ALONG / GRIP_ACROSS x a_limit)."""
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
-    r, delta = car.yaw_rate, steer * STEER_LOCK
+    r, delta = car.yaw_rate, car.steer * STEER_LOCK
     front_side = (w + r * WHEELBASE) * math.sin(delta)
     rear_slip = WHEELSPIN_S * car.wheelspin
-    wheel_spin = (((u + r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
-                  ((u - r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) / WHEEL_RADIUS_FRONT,
-                  (u + r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR,
-                  (u - r * WHEEL_Y_REAR + rear_slip) / WHEEL_RADIUS_REAR)
+    share = brake * BRAKE_TORQUE_DECEL / (car.a_limit * GRIP_ALONG / GRIP_ACROSS)
+    if share >= 1.0:
+        return u, w + r * CG_TO_REAR, (0.0, 0.0, 0.0, 0.0)
+    slip = BRAKE_SLIP * share / (1.0 - share + BRAKE_SLIP * share)
+    front = (1.0 - slip) / WHEEL_RADIUS_FRONT
+    rear = (1.0 - REAR_BRAKE_SLIP * slip) / WHEEL_RADIUS_REAR
+    wheel_spin = (((u + r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) * front,
+                  ((u - r * WHEEL_Y_FRONT) * math.cos(delta) + front_side) * front,
+                  (u + r * WHEEL_Y_REAR + rear_slip) * rear,
+                  (u - r * WHEEL_Y_REAR + rear_slip) * rear)
     return u, w + r * CG_TO_REAR, wheel_spin
 
 
@@ -728,7 +751,7 @@ class DriverSkill(NamedTuple):
 
 
 # Lap times alone on Aalborg (benchmarks/opponents.py) from 96 to 113 s; TORCS's robots with this
-# car lap real TORCS's Aalborg in 86-92 s (benchmarks/real_torcs.py) on racing lines, which
+# car lap real TORCS's Aalborg in 83-92 s (benchmarks/real_torcs.py) on racing lines, which
 # these lane-keeping drivers do not take: pro is 5% slower than the slowest robot, inferno.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 0.85, 0.90, 330.0, 0.30, 3),
@@ -1051,15 +1074,16 @@ class TorcsEnv(gym.Env):
     | 1-19 | track: rangefinders to the track's edges, at SCR's clockwise angles (reference fan -45, -19, ..., 19, 45 degrees: index 1 looks 45 degrees LEFT, index 19 45 degrees right) | m, at most 200; all -1 off the track | / 200 |
     | 20 | trackPos: 0 on the axis, +1 left edge, -1 right edge | - | as is |
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
-    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left | rad/s | / 100 |
+    | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
     or any 19 angles in SCR's convention (degrees clockwise from the heading).
 
     ## Reward
-    The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin) with Vx
-    = speedX in m/s, its terms in ``info["reward_terms"]``; ``damage_penalty`` (compete mode)
+    The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin; kappa, a
+    cost of steering at speed, 0 by default) with Vx = speedX in m/s and the action's steer,
+    its terms in ``info["reward_terms"]``; ``damage_penalty`` (compete mode)
     gives the reference's -1 instead on a step where our damage rose.
 
     ## Episode end
@@ -1129,7 +1153,7 @@ class TorcsEnv(gym.Env):
         _require(render_view in ("track", "car"), "render_view", "'track' or 'car'", render_view)
         self.reward_kwargs = dict(reward_kwargs or {})
         try:
-            eq10.reward_terms(1.0, 0.1, 0.1, **self.reward_kwargs)
+            eq10.reward_terms(1.0, 0.1, 0.1, 0.1, **self.reward_kwargs)
         except TypeError as e:
             raise ValueError(f"reward_kwargs: {e}") from None
         self.track, self.mode = track or Track.aalborg(), mode
@@ -1195,7 +1219,7 @@ class TorcsEnv(gym.Env):
         self._piece = self._s = None
         self._time = self._steps = self._damage_seen = 0
         self._progress = [0.0] * (self._window + 1)     # distRaced over the no-progress window
-        obs, info = self._observe(0.0, 0.0)
+        obs, info = self._observe(0.0, 0.0, 0.0)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -1215,7 +1239,7 @@ class TorcsEnv(gym.Env):
         grip_use = self._advance(controls)
         self._time += self.control_dt
         self._steps += 1
-        obs, info = self._observe(controls[0][0], grip_use)
+        obs, info = self._observe(controls[0][0], controls[0][2], grip_use)
         r = float(eq10.total(info["reward_terms"]))
         if self.damage_penalty and info["damage"] > self._damage_seen:
             r = -1.0                                       # the reference's rule
@@ -1280,7 +1304,7 @@ class TorcsEnv(gym.Env):
                     pairs = list(zip(*(v.tolist() for v in self._pairs)))
         return grip_use
 
-    def _observe(self, steer, grip_use):
+    def _observe(self, steer, brake, grip_use):
         poses = np.array([car.pose for car in self._cars])
         rear = np.array([(c.x, c.y, c.yaw, c.vx, c.vy) for c in self._cars])
         self._piece, s, offset, heading = self.track.locate(poses[:, 0], poses[:, 1],
@@ -1308,7 +1332,7 @@ class TorcsEnv(gym.Env):
         half_across = 0.5 * (CAR_LENGTH * np.abs(np.sin(rel)) + CAR_WIDTH * np.abs(np.cos(rel)))
         self._for_drivers = (s, offset, heading, v_along, half_across, rear[:, :3])
         self._motion = (poses[:, 0], poses[:, 1], np.hypot(rear[:, 3], rear[:, 4]))
-        speed_x, speed_y, wheel_spin = car_readings(car, steer)
+        speed_x, speed_y, wheel_spin = car_readings(car, brake)
         dist_raced = float(self._race[0] - self._race_start)
         self._progress[self._steps % len(self._progress)] = dist_raced
         laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM
@@ -1322,7 +1346,8 @@ class TorcsEnv(gym.Env):
             "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
             "opponents": sensor, "damage": float(self._damage[0]),
             "pose": (float(x), float(y), float(_wrap(yaw))),
-            "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, **self.reward_kwargs),
+            "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
+                                              **self.reward_kwargs),
             "grip_use": grip_use,
         }
         if self.n_opponents:

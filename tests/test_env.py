@@ -127,8 +127,19 @@ def test_rear_slips_out_of_the_turn_at_speed():
             E.car_advance(car, 0.02, 0.1, 0.0, 0.02)
             drive = u / (car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
             car.vx, car.vy = car.vx * drive, car.vy * drive                  # hold u
-        speed_y = E.car_readings(car, 0.02)[1]
+        speed_y = E.car_readings(car)[1]
         assert speed_y == pytest.approx(car.yaw_rate * (1.42 - 0.002 * u ** 2), rel=0.02)
+
+
+def test_the_wheels_turn_at_most_360_degrees_a_second():
+    # car1-trb1's max steer speed, 360 deg/s: a substep of 0.02 s turns them 7.2 of the 21 deg
+    car = E.CarState(0.0, 0.0, 0.0, speed=20.0)
+    turned = []
+    for steer in (1.0, 1.0, 1.0, 1.0, -1.0, 0.1):
+        E.car_advance(car, steer, 0.0, 0.0, 0.02)
+        turned.append(car.steer)
+    step = 7.2 / 21.0
+    assert turned == pytest.approx([step, 2 * step, 1.0, 1.0, 1.0 - step, 1.0 - 2 * step])
 
 
 def test_grip_limit_is_an_ellipse_measured_from_the_motion():
@@ -160,7 +171,7 @@ def test_steered_front_tyres_pull_against_the_motion():
     along = []
     for steer in (1.0, 0.0):
         car = E.CarState(0.0, 0.0, 0.0, speed=u)
-        car.yaw_rate = r
+        car.yaw_rate, car.steer = r, steer              # the wheels already turned
         E.car_advance(car, steer, 0.0, 0.0, dt)
         along.append(car.vx * math.cos(car.yaw) + car.vy * math.sin(car.yaw))
     u_air = u * (1 - E.DRAG_PER_MASS * u * dt)        # u once the air has slowed the body
@@ -213,7 +224,7 @@ def test_fast_car_braking_at_full_lock_slides_and_slow_car_does_not():
             slip[id(car)] = max(slip[id(car)], abs(w - car.rear_slip))    # beyond the model's
     assert slip[id(fast)] > 0.5 and slip[id(slow)] < 1e-9
     # the CG's speedY: the rear axle's modelled slip plus the turn about it
-    assert E.car_readings(slow, 0.25)[1] == pytest.approx(
+    assert E.car_readings(slow)[1] == pytest.approx(
         slow.rear_slip + slow.yaw_rate * E.CG_TO_REAR)
 
 
@@ -281,6 +292,55 @@ def test_rangefinder_order_is_scrs_clockwise_from_off_the_axis():
     for bad in ("wide", [0.0] * 18, [float("nan")] + [0.0] * 18, [200.0] * 19):
         with pytest.raises(ValueError, match="rangefinder_angles"):
             E.TorcsEnv(rangefinder_angles=bad)
+
+
+def test_wheels_read_0_while_the_brake_locks_them():
+    # TORCS's wheelSpinVel reads 0 for a locked wheel: here past the grip along, 2.9 g (plus
+    # downforce), for the pedal's torque of 43 m/s^2 at full brake, so from brake 0.66 at rest
+    for kmh, brake, locked in ((60.0, 0.9, True), (60.0, 0.5, False), (200.0, 1.0, False)):
+        car = E.CarState(0.0, 0.0, 0.0, kmh / 3.6)
+        E.car_advance(car, 0.0, 0.0, brake, 0.02)
+        weight = E.G + E.DOWNFORCE_PER_MASS * (kmh / 3.6) ** 2
+        assert (brake * 43.0 > 2.9 * weight) == locked
+        spins = E.car_readings(car, brake)[2]
+        assert (max(spins) == 0.0) == locked and (min(spins) > 0.0) != locked
+    env = E.TorcsEnv()
+    env.reset(seed=0, options={"start_speed_kmh": 60.0})
+    assert env.step([0.0, 0.0, 1.0])[4]["wheelSpinVel"].tolist() == [0.0] * 4
+    assert min(env.step([0.0, 0.0, 0.0])[4]["wheelSpinVel"]) > 0.0
+
+
+def test_braked_wheels_turn_slower_than_they_roll():
+    # short of the lock a braked wheel slips: 0.08 x / (1 - x + 0.08 x) of its rolling speed,
+    # x the pedal's 43 m/s^2 a unit over the grip along; the rear wheels a third as much
+    u, dt = 150.0 / 3.6, 0.02
+    for brake in (0.0, 0.3, 0.6):
+        car = E.CarState(0.0, 0.0, 0.0, u)
+        E.car_advance(car, 0.0, 0.0, brake, dt)
+        u_air = u * (1 - E.DRAG_PER_MASS * u * dt)
+        x = brake * 43.0 / (2.9 * (E.G + E.DOWNFORCE_PER_MASS * u_air ** 2))
+        slip = 0.08 * x / (1 - x + 0.08 * x)
+        speed_x, _, spins = E.car_readings(car, brake)
+        assert spins[0] * E.WHEEL_RADIUS_FRONT == pytest.approx(speed_x * (1 - slip), rel=1e-9)
+        assert spins[3] * E.WHEEL_RADIUS_REAR == pytest.approx(speed_x * (1 - 0.33 * slip),
+                                                               rel=1e-9)
+    assert 0.10 < slip < 0.15                      # at 0.6 from 150 km/h; TORCS's fronts 0.09-0.22
+
+
+def test_locked_wheels_slide_at_the_sliding_grip():
+    # past the lock (brake 0.71 at 60 km/h) the tyres slide: 0.8 of the grip along, whatever the
+    # pedal (TORCS's car slows alike at brake 0.7 and 0.8); below it the pedal's 35 m/s^2 a unit
+    u, dt = 60.0 / 3.6, 0.02
+    u_air = u * (1 - E.DRAG_PER_MASS * u * dt)            # the air slows the body first
+    slowed = {}
+    for brake in (0.5, 0.75, 0.9):
+        car = E.CarState(0.0, 0.0, 0.0, u)
+        E.car_advance(car, 0.0, 0.0, brake, dt)
+        slowed[brake] = (u_air - car.vx) / dt
+    sliding = 0.8 * 2.9 * (E.G + E.DOWNFORCE_PER_MASS * u_air ** 2)      # at the slowed speed
+    assert slowed[0.75] == pytest.approx(sliding, rel=1e-9)
+    assert slowed[0.9] == pytest.approx(sliding, rel=1e-9)
+    assert 0.5 * 35.0 < slowed[0.5] < 0.5 * 35.0 + 1.0      # + rolling drag and engine braking
 
 
 def test_rangefinders_read_minus_one_off_the_track():
@@ -437,6 +497,18 @@ def test_reward_is_the_papers_of_the_readings():
     assert r == pytest.approx(vx * math.cos(th) - 0.5 * vx * abs(math.sin(th))
                               - 3.0 * abs(tp) - 2.0 * vx * abs(tp), rel=1e-9)
     assert sum(info["reward_terms"].values()) == pytest.approx(r, rel=1e-12)
+
+
+def test_steering_cost_takes_the_applied_steer():
+    # kappa Vx |steer| with the action's steer as applied: clipped to full lock
+    env = E.TorcsEnv(reward_kwargs={"kappa": 0.2})
+    env.reset(seed=0)
+    for action in ([0.0, 0.6, 0.0], [0.3, 0.6, 0.0], [-1.7, 0.6, 0.0]):
+        _, r, _, _, info = env.step(action)
+    vx, th, tp = info["speedX"] / 3.6, info["angle"], info["trackPos"]
+    assert info["reward_terms"]["steering"] == pytest.approx(-0.2 * vx * 1.0, rel=1e-12)
+    assert r == pytest.approx(vx * math.cos(th) - vx * abs(math.sin(th)) - vx * abs(tp)
+                              - 0.2 * vx, rel=1e-9)
 
 
 def centreline_driver(info, track):
