@@ -14,9 +14,9 @@ Where the paper is vague or wrong, and what this file does:
   letter), and the paper gives no values for alpha, beta, gamma. The defaults are the
   reference's: alpha = 1, beta = 1, gamma = 0.
 * Beyond the paper: ``kappa Vx |steer|``, a cost of steering at speed (``kappa`` 0 gives eq. 10
-  alone; ``train.py`` uses ``--steer-cost``). Our car answers quick steering reversals at
-  speed more calmly than real TORCS's, which slides on them; without the cost an actor learns
-  to weave down the straights, harmless here and a spin in TORCS (README, "Against real TORCS").
+  alone; ``train.py`` uses ``--steer-cost``). Eq. 10 charges nothing for a correction, and
+  quick steering reversals at speed slide real TORCS's car where ours holds its line (README,
+  "Against real TORCS", the fast weaves), so weaving would cost an actor nothing here.
   It is a function of the state and the action, so the critic can learn it like eq. 10.
 * Vx's unit is not stated; the reference passes km/h. The environment passes m/s
   (``torcs_env.TorcsEnv``), which keeps the critic's Q values near 10^3 instead of 10^4, a

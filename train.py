@@ -61,8 +61,8 @@ class TrainConfig:
     # hairpin 190 m after the line, where nearly every early episode ends.
     fixed_start: bool = flag(False, "start each episode on the line at rest, as TORCS does")
     start_kmh: float = flag(100.0, "random starts' top speed (default {start_kmh}; 0: rest)")
-    # Beyond the paper (reward.py): without a cost of steering at speed the actor weaves down the
-    # straights, which our car forgives and real TORCS's does not (README, "Against real TORCS").
+    # Beyond the paper (reward.py): eq. 10 charges nothing for a correction, and quick reversals
+    # at speed slide real TORCS's car where ours holds its line (README, "Against real TORCS").
     steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
                              "0: eq. 10 alone, the paper's)")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
@@ -345,7 +345,8 @@ def parse_args(argv):
             (a.get("mode", "train") not in ("train", "compete"), "--mode: train or compete"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
              f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
-            (a.get("steer_cost", 0) < 0, f"--steer-cost must be at least 0, got {a.get('steer_cost')}"),
+            (a.get("steer_cost", 0) < 0,
+             f"--steer-cost must be at least 0, got {a.get('steer_cost')}"),
             (not 0 <= a.get("start_kmh", 0) <= 300 or not a.get("control_dt", 1) > 0,
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:

@@ -170,7 +170,7 @@ def test_steer_cost_reaches_the_reward(aalborg):
         cfg = train.TrainConfig(steer_cost=cost)
         env = train.make_env(cfg, aalborg, "train", 10, 1)
         env.reset(seed=0)
-        _, r, _, _, info = env.step([0.5, 1.0, 0.0])
+        info = env.step([0.5, 1.0, 0.0])[4]
         assert info["reward_terms"]["steering"] == pytest.approx(-cost * info["speedX"] / 3.6 * 0.5)
     assert train.TrainConfig().steer_cost > 0
 
