@@ -750,34 +750,41 @@ class DriverSkill(NamedTuple):
     lane: int
 
 
-# Lap times alone on Aalborg (benchmarks/opponents.py) from 96 to 113 s; TORCS's robots with this
-# car lap real TORCS's Aalborg in 83-92 s (benchmarks/real_torcs.py) on racing lines, which
-# these lane-keeping drivers do not take: pro is 5% slower than the slowest robot, inferno.
+# Lap times alone on Aalborg (benchmarks/opponents.py) from 83 to 112 s, set against TORCS's
+# robots with this car on real TORCS's Aalborg, 83-92 s (benchmarks/real_torcs.py): the pro and
+# semi-pro keep to the racing line as fast as bt and berniw; the three slower levels, off it,
+# are slower than our actors (train.PAPER_FIELD: the paper's car "easily" overtook its robots).
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
-    DriverSkill("pro", 0.85, 0.90, 330.0, 0.30, 3),
-    DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 3),
-    DriverSkill("amateur", 0.72, 0.55, 210.0, 0.50, 3),
-    DriverSkill("rookie", 0.65, 0.45, 180.0, 0.60, 1),
-    DriverSkill("novice", 0.55, 0.40, 150.0, 0.80, 2),
+    DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 2),
+    DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 2),
+    DriverSkill("amateur", 0.58, 0.55, 210.0, 0.50, 3),
+    DriverSkill("rookie", 0.50, 0.45, 180.0, 0.60, 1),
+    DriverSkill("novice", 0.42, 0.40, 150.0, 0.80, 3),
 )
 SKILL_NAMES = tuple(skill.name for skill in SKILLS)
-N_LANES = 5                  # lines across the track a driver chooses between
-LANE_EDGE_M = 1.6            # the outer lanes' distance from the edges (a car is 1.94 m wide)
+# The lanes a driver chooses between: the racing line (share 0) and lines part of the way
+# from it to the right (-) and left (+) edges; the outer ones LANE_EDGE_M from the edges (a car
+# is 1.94 m wide). The racing line is solved on points LINE_DS m apart, in LINE_ITERATIONS.
+LANE_SHARES = (-1.0, -0.5, 0.0, 0.5, 1.0)
+N_LANES = len(LANE_SHARES)
+LANE_EDGE_M = 1.4
+LINE_DS, LINE_ITERATIONS = 2.0, 3000
 PROFILE_DS = 1.0             # m, resolution of the speed profiles
-PROFILE_AHEAD_M = 6.0        # m: a bin's corner speed is for the tightest curve this far on
+PROFILE_AHEAD_M = 5.0        # m: a bin's corner speed is for the tightest curve this far on
 PURSUIT_M, PURSUIT_S = 5.0, 0.45    # pure pursuit of the lane's point this far (+ s x v) ahead
 # Traffic: cars within SIDE_M along the track are alongside (a lane change across them waits),
 # so is a faster car behind that would be there within MIRROR_S; cars within LOOK_M + LOOK_S x
 # speed ahead count in the choice of lane. A driver keeps FOLLOW_M bumper to bumper behind a
 # car, STOP_M behind a stopped one (room to pull out round it), passes CLEAR_M from cars' sides.
-# A metre from its preferred lane costs LANE_COST metres of free road; its own is worth STAY_M.
+# Each lane between a driver's and its preferred lane costs LANE_COST metres of free road (the
+# lanes' spacing varies: lanes part at the racing line's apexes); its own is worth STAY_M.
 SIDE_M, MIRROR_S, LOOK_M, LOOK_S = CAR_LENGTH + 2.0, 2.0, 30.0, 2.0
-FOLLOW_M, STOP_M, CLEAR_M, LANE_COST, STAY_M = 3.0, 6.0, 0.8, 4.0, 3.0
-THROTTLE_GAIN = 0.5          # throttle per m/s below the target speed
+FOLLOW_M, STOP_M, CLEAR_M, LANE_COST, STAY_M = 3.0, 6.0, 0.8, 6.0, 3.0
+THROTTLE_GAIN = 0.7          # throttle per m/s below the target speed
 # Braking, a driver leaves its front tyres the lane's turn with a margin: the turn at most
 # TURN_MARGIN of YAW_LIMIT_RAD_S; it steers for at most MAX_TURN_SHARE of the yaw limit its
 # pedals leave (beyond it no steer is enough).
-TURN_MARGIN, MAX_TURN_SHARE = 0.8, 0.95
+TURN_MARGIN, MAX_TURN_SHARE = 0.9, 0.95
 # Pulling out at CREEP_MS, full lock until turned ESCAPE_TURN; forced after STUCK_S s held up.
 # CORNER_AT_FULL_LOCK: the path (forward, sideways, m) of the near front corner as the car turns
 # by q: with the rear axle on a circle of radius R, a point a ahead of it and b to the side
@@ -795,51 +802,96 @@ def default_field(n):
 
 
 @functools.lru_cache(maxsize=4)
-def speed_profiles(track):
-    """(lane offsets, speeds (m/s) of every skill on every lane every PROFILE_DS m: (levels,
-    lanes, bins)), once per track. A lane at offset d has curvature kappa / (1 - kappa d); a
-    bin's speed is for the tightest curvature within PROFILE_AHEAD_M: grip mu (g + D v^2) =
-    v^2 |kappa| (D: downforce), at most full_lock_speed and the top speed. A backward pass,
-    twice round, lowers each bin to what braking can reach before the next: brake mu (g + D v^2)
-    of the grip the ellipse leaves beside the cornering, and no more than turn_keeping_brake
-    (the drivers' own cap)."""
+def racing_line(track):
+    """(s, offsets): the minimum-curvature line every LINE_DS m, within LANE_EDGE_M of the
+    edges: of the points P_i = c_i + d_i n_i (centre c, left normal n), the d that minimise the
+    squared second differences sum |P_i-1 - 2 P_i + P_i+1|^2 (about the curvature squared,
+    summed), by projected gradient with Nesterov's momentum (FISTA). Its step is 1 / 32: the
+    second difference's largest eigenvalue is 4, so the gradient changes at most 2 x 4^2 per
+    metre moved."""
+    n = int(math.ceil(track.length / LINE_DS))
+    s = np.arange(n) * (track.length / n)
+    x, y, heading = track.point_at(s)
+    nx, ny = -np.sin(heading), np.cos(heading)
     half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
-    lanes = np.linspace(-half, half, N_LANES)
+
+    def bend(v):                                   # the second difference round the loop
+        return np.roll(v, 1) - 2.0 * v + np.roll(v, -1)
+
+    d = ahead = np.zeros(n)
+    momentum = 1.0
+    for _ in range(LINE_ITERATIONS):
+        gradient = 2.0 * (bend(bend(x + ahead * nx)) * nx + bend(bend(y + ahead * ny)) * ny)
+        d_next = np.clip(ahead - gradient / 32.0, -half, half)
+        momentum_next = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * momentum * momentum))
+        ahead = d_next + (momentum - 1.0) / momentum_next * (d_next - d)
+        d, momentum = d_next, momentum_next
+    return s, d
+
+
+@functools.lru_cache(maxsize=4)
+def speed_profiles(track):
+    """(lane offsets, lane curvatures, speeds (m/s) of every skill on every lane): offsets and
+    curvatures (lanes, bins), speeds (levels, lanes, bins), every PROFILE_DS m, once per track.
+    Lane k is LANE_SHARES[k] of the way from the racing line to an edge (-1 right, +1 left),
+    d = (1 - |share|) line + share half; its curvature is its polyline's turn per metre at the
+    racing line's points. A bin's speed is for the tightest curvature within PROFILE_AHEAD_M:
+    grip mu (g + D v^2) = v^2 |kappa| (D: downforce), at most full_lock_speed and the top
+    speed. A backward pass, twice round, lowers each bin to what braking can reach over the
+    lane's length to the next: brake mu (g + D v^2) of the grip the ellipse leaves beside the
+    cornering, and no more than turn_keeping_brake (the drivers' own cap)."""
+    half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
+    s_line, line = racing_line(track)
+    share = np.array(LANE_SHARES)[:, None]
+    x, y, _ = track.point_at(s_line, (1.0 - np.abs(share)) * line + share * half)
+    step_x, step_y = np.roll(x, -1, axis=1) - x, np.roll(y, -1, axis=1) - y
+    step = np.hypot(step_x, step_y)                            # lane length to the next point
+    turn = _wrap(np.arctan2(step_y, step_x) - np.arctan2(np.roll(step_y, 1, axis=1),
+                                                         np.roll(step_x, 1, axis=1)))
+    kappa_nodes = turn / (0.5 * (step + np.roll(step, 1, axis=1)))
     n = int(math.ceil(track.length / PROFILE_DS))
     s = np.arange(n) * PROFILE_DS
-    window = np.arange(0.0, PROFILE_AHEAD_M + PROFILE_DS, PROFILE_DS)[:, None]
-    kappa = track.curvature_at(s + window)[:, None, :]       # over the bin and what follows
-    line = np.abs(kappa / (1.0 - kappa * lanes[:, None])).max(axis=0)          # (lanes, n)
+
+    def at_bins(values, where):                                # per lane, interpolated to s
+        return np.array([np.interp(where, s_line, v, period=track.length) for v in values])
+
+    lanes = (1.0 - np.abs(share)) * at_bins([line], s) + share * half
+    curvature = at_bins(kappa_nodes, s)
+    window = np.arange(0.0, PROFILE_AHEAD_M + PROFILE_DS, PROFILE_DS)
+    tightest = np.abs(np.stack([at_bins(kappa_nodes, s + w) for w in window])).max(axis=0)
+    length = at_bins(step / (track.length / len(s_line)), s) * PROFILE_DS   # lane m per bin
     grip = np.array([k.grip for k in SKILLS])[:, None, None] * GRIP_ACROSS
     with np.errstate(divide="ignore"):
-        v2 = np.where(line > grip * DOWNFORCE_PER_MASS,
-                      grip * G / (line - grip * DOWNFORCE_PER_MASS), np.inf)
-    v2 = np.minimum(v2, full_lock_speed(line) ** 2)
+        v2 = np.where(tightest > grip * DOWNFORCE_PER_MASS,
+                      grip * G / (tightest - grip * DOWNFORCE_PER_MASS), np.inf)
+    v2 = np.minimum(v2, full_lock_speed(tightest) ** 2)
     top = np.array([k.top_kmh / MS_TO_KMH for k in SKILLS])[:, None, None]
     v2 = np.minimum(v2, top ** 2).reshape(-1, n)
     decel = np.repeat([k.brake * GRIP_ALONG for k in SKILLS], N_LANES)
-    line = np.tile(line, (len(SKILLS), 1))
+    tightest, length = np.tile(tightest, (len(SKILLS), 1)), np.tile(length, (len(SKILLS), 1))
     for i in list(range(n - 1, -1, -1)) * 2:
         ahead = v2[:, (i + 1) % n]
         # braking in a turn: what the ellipse leaves beside the cornering, and no harder than
         # keeps the front tyres' turn (pedals up: the throttle shut)
         weight = G + DOWNFORCE_PER_MASS * ahead
-        across = ahead * line[:, i] / (GRIP_ACROSS * weight)
+        across = ahead * tightest[:, i] / (GRIP_ACROSS * weight)
         a = np.minimum(decel * weight * np.sqrt(np.maximum(1.0 - across ** 2, 0.0)),
-                       BRAKE_DECEL * turn_keeping_brake(np.sqrt(ahead), line[:, i], 0.0))
-        v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * PROFILE_DS * a)
+                       BRAKE_DECEL * turn_keeping_brake(np.sqrt(ahead), tightest[:, i], 0.0))
+        v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * length[:, i] * a)
     table = np.sqrt(v2).reshape(len(SKILLS), N_LANES, n)
-    table.flags.writeable = False
-    return lanes, table
+    for array in (lanes, curvature, table):
+        array.flags.writeable = False
+    return lanes, curvature, table
 
 
 class ScriptedDrivers:
     """The computer-driven cars of compete mode (starting in the lanes nearest their grid
-    places ``offsets``), decided all at once each control step:
+    places ``s``, ``offsets``), decided all at once each control step:
 
-    1. Lane: of N_LANES lines across the track, the one with the most free road ahead (to the
-       nearest car not pulling away, in the lane or, moving, on the way there), less LANE_COST
-       a metre from its preferred lane, plus STAY_M for its own; not across a car alongside.
+    1. Lane: of the N_LANES lanes (the racing line and lines between it and the edges), the
+       one with the most free road ahead (to where it would keep behind the nearest car not
+       pulling away, in the lane or, moving, on the way there), less LANE_COST a lane from its
+       preferred one, plus STAY_M for its own; not across a car alongside.
     2. Speed: its skill's speed profile on that lane where it will be after the action, capped
        by Gipps's safe speed behind each car in its path (reacting for T and braking at b it
        stops within the gap plus the leader's stopping distance at the grip limit):
@@ -855,16 +907,23 @@ class ScriptedDrivers:
        (Gipps's speed alone would keep it there), and after STUCK_S anyway, pushing past.
     """
 
-    def __init__(self, track, skills, control_dt, offsets):
+    def __init__(self, track, skills, control_dt, s, offsets):
         self.track, self.control_dt, self.skills = track, control_dt, tuple(skills)
-        self.lanes, table = speed_profiles(track)
+        self.lanes, self.curvature, table = speed_profiles(track)
         self.profile = table[[SKILLS.index(k) for k in self.skills]]      # (drivers, lanes, n)
         self.pref = np.array([k.lane for k in self.skills])
         self.reaction = np.array([k.reaction_s for k in self.skills])
         self.grip = np.array([k.grip for k in self.skills])
         self.decel = np.array([k.brake * GRIP_ALONG * G for k in self.skills])
-        self.lane = np.abs(offsets[:, None] - self.lanes).argmin(axis=1)
+        self.lane = np.abs(offsets - self._lanes_at(s)).argmin(axis=0)
         self.held_s = np.zeros(len(self.skills))     # time held up behind a stopped car
+
+    def _bins(self, s):
+        return np.floor(np.asarray(s) / PROFILE_DS).astype(int) % self.lanes.shape[1]
+
+    def _lanes_at(self, s):
+        """The lanes' offsets (lanes, len(s)) at arc lengths s."""
+        return self.lanes[:, self._bins(s)]
 
     def act(self, s, offset, heading, v_along, half_across, rear):
         """(steer, accel, brake) of cars 1, 2, ... (car 0 is ours) from arrays over all cars:
@@ -875,8 +934,8 @@ class ScriptedDrivers:
         ahead[rows, rows + 1] = np.nan                                           # not oneself
         look = PURSUIT_M + PURSUIT_S * np.abs(v_me)
         reach = half_across + 0.5 * CAR_WIDTH + CLEAR_M       # side to side, with the margin
-        lane, in_path = self._choose_lane(d_me, v_me, offset, v_along, ahead, look, reach)
-        lane_d = self.lanes[lane]
+        lane, in_path = self._choose_lane(s, v_me, offset, v_along, ahead, look, reach)
+        lane_d = self._lanes_at(s_me)[lane, rows]
         # 2. Gipps's speed behind each car ahead in the path, or in its own band if much slower
         # (a lane change planned must not run it into a stopped car); the lowest binds: the lead
         slow = v_along < np.maximum(0.5 * v_me, CREEP_MS)[:, None]
@@ -891,8 +950,8 @@ class ScriptedDrivers:
         lead = v_safe.argmin(axis=1)
         v_safe, lead_along, gap = v_safe[rows, lead], along[rows, lead], gap[rows, lead]
         v_lead = v_lead[lead]
-        bins = ((s_me + np.maximum(v_me, 0.0) * self.control_dt) / PROFILE_DS).astype(int)
-        v_target = np.minimum(self.profile[rows, lane, bins % self.profile.shape[-1]], v_safe)
+        bins = self._bins(s_me + np.maximum(v_me, 0.0) * self.control_dt)
+        v_target = np.minimum(self.profile[rows, lane, bins], v_safe)
         # 4. pulling out: where our near front corner is and where it goes at full lock
         side = np.sign(lane_d - d_me)
         turned = side * _wrap(rear[1:, 2] - heading[1:])        # our yaw toward the lane
@@ -912,15 +971,14 @@ class ScriptedDrivers:
         self.held_s = np.where(held, self.held_s + self.control_dt, 0.0)
         v_target = np.where(escape, CREEP_MS, v_target)
         # 3. the pedals, then pure pursuit from the rear axle
-        px, py, _ = self.track.point_at(s_me + look, lane_d)
+        px, py, _ = self.track.point_at(s_me + look, self._lanes_at(s_me + look)[lane, rows])
         dx, dy = px - rear[1:, 0], py - rear[1:, 1]
         cos_yaw, sin_yaw = np.cos(rear[1:, 2]), np.sin(rear[1:, 2])
         fwd, left = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
         accel = np.clip((v_target - v_me) * THROTTLE_GAIN, 0.0, 1.0)
         brake = np.clip((v_me - v_target) / (self.control_dt * BRAKE_DECEL), 0.0, 1.0)
         # braking no harder than leaves the front tyres the lane's turn (as its profile plans)
-        kappa_lane = self.track.curvature_at(s_me)
-        kappa_lane = kappa_lane / (1.0 - kappa_lane * lane_d)
+        kappa_lane = self.curvature[lane, self._bins(s_me)]
         brake = np.minimum(brake, turn_keeping_brake(v_me, kappa_lane, accel))
         # and turning no tighter than its share of the grip ellipse leaves beside that braking
         weight = G + DOWNFORCE_PER_MASS * v_me ** 2
@@ -935,10 +993,11 @@ class ScriptedDrivers:
         steer = np.where(escape, side * (turned < ESCAPE_TURN), steer / STEER_LOCK)
         return np.clip(steer, -1.0, 1.0), accel, brake
 
-    def _choose_lane(self, d_me, v_me, offset, v_along, ahead, look, reach):
+    def _choose_lane(self, s, v_me, offset, v_along, ahead, look, reach):
         """Each driver's lane (1. above), and in_path (drivers, lanes, cars): whether a car lies
-        in the path from the driver's offset to each lane."""
-        along, lanes, d_now = ahead[:, None, :], self.lanes[:, None], d_me[:, None, None]
+        in the path from the driver's offset to each lane (each lane where that car is)."""
+        d_me, here = offset[1:], self._lanes_at(s[1:]).T                # (D, lanes) where we are
+        along, lanes, d_now = ahead[:, None, :], self._lanes_at(s), d_me[:, None, None]
         # its offset on reaching each car, heading for each lane: it moves over within about a
         # pursuit distance (+ 4 m) of bumper-to-bumper road
         frac = np.clip((along - CAR_LENGTH) / (look[:, None, None] + 4.0), 0.0, 1.0)
@@ -946,7 +1005,8 @@ class ScriptedDrivers:
         slower = (ahead > 0.0) & (v_along < v_me[:, None] + 1.0)                  # (D, N)
         moving = (v_me >= CREEP_MS)[:, None, None]
         blocking = ((np.abs(offset - lanes) < reach) | (in_path & moving)) & slower[:, None, :]
-        free = np.minimum(np.where(blocking, along, np.inf).min(axis=2),
+        room = along - CAR_LENGTH - np.where(v_along < CREEP_MS, STOP_M, FOLLOW_M)  # to where
+        free = np.minimum(np.where(blocking, room, np.inf).min(axis=2),      # we'd stop behind
                           (LOOK_M + LOOK_S * v_me)[:, None])
         # alongside: in the band the move to the lane sweeps, and not in our own band, unless
         # overlapping ours along the track on the lane's side
@@ -958,12 +1018,12 @@ class ScriptedDrivers:
         swept = ((offset > np.minimum(d_now, lanes) - reach)
                  & (offset < np.maximum(d_now, lanes) + reach))
         beside = (swept & (~own | toward) & near[:, None, :]).any(axis=2)
-        score = (free - LANE_COST * np.abs(self.lanes - self.lanes[self.pref][:, None])
+        score = (free - LANE_COST * np.abs(np.arange(N_LANES) - self.pref[:, None])
                  + STAY_M * (np.arange(N_LANES) == self.lane[:, None]))
         score[beside] = -np.inf
         best = score.argmax(axis=1)
         boxed_in = score[np.arange(len(best)), best] == -np.inf      # hold the nearest lane
-        self.lane = np.where(boxed_in, np.abs(d_me[:, None] - self.lanes).argmin(axis=1), best)
+        self.lane = np.where(boxed_in, np.abs(d_me[:, None] - here).argmin(axis=1), best)
         return self.lane, in_path
 
 
@@ -1283,7 +1343,7 @@ class TorcsEnv(gym.Env):
         s0, d0 = -(behind[place] + jitter[0]), offset[place] + jitter[1]
         self._cars = [CarState(*self.track.point_at(s, d)) for s, d in zip(s0, d0)]
         skills = [SKILLS[SKILL_NAMES.index(k)] for k in self.opponent_skills]
-        self._drivers = ScriptedDrivers(self.track, skills, self.control_dt, d0[1:])
+        self._drivers = ScriptedDrivers(self.track, skills, self.control_dt, s0[1:], d0[1:])
         return s0
 
     def _advance(self, controls):

@@ -254,21 +254,62 @@ def test_opponents_go_round_a_stopped_car_and_lap(s0, offset):
     assert all(80.0 < t < 140.0 for times in env.opponent_lap_times for t in times)
 
 
-def test_speed_profiles_respect_the_grip_limit():
-    lanes, table = E.speed_profiles(E.Track.aalborg())
+def test_racing_line_takes_the_apexes_and_is_straighter_than_any_nudge():
     track = E.Track.aalborg()
-    kappa = np.abs(track.curvature_at(np.arange(table.shape[-1]) * E.PROFILE_DS))
-    for k, skill in enumerate(E.SKILLS):
-        v = table[k, E.N_LANES // 2]                       # the axis
-        grip = skill.grip * 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)    # across, along:
-        assert np.all(v ** 2 * kappa <= grip * (1 + 1e-9)) and v.max() <= skill.top_kmh / 3.6
-        # full lock turns the heading at r = v tan(21 deg) / (2.64 (1 + (v / 90)^2)), eased to
-        # r / sqrt(1 + (r / 1.3)^2): enough for the curve at the profile's speed
-        r = v * math.tan(math.radians(21)) / (2.64 * (1 + (v / 90.0) ** 2))
-        assert np.all(v * kappa <= r / np.sqrt(1 + (r / 1.3) ** 2) * (1 + 1e-9))
-        brake = skill.brake * 2.9 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
-        assert np.all(v[:-1] ** 2 - v[1:] ** 2 <= 2 * E.PROFILE_DS * brake + 1e-9)
-    assert np.all(np.diff(table[:, E.N_LANES // 2].mean(axis=1)) < 0)  # slower levels slower
+    s, d = E.racing_line(track)
+    half = 0.5 * track.width - E.LANE_EDGE_M
+    assert np.all(np.abs(d) <= half + 1e-12)
+    x, y, h = track.point_at(s)
+
+    def bending(offsets):                    # sum of |P_i-1 - 2 P_i + P_i+1|^2 round the loop
+        px, py = x - offsets * np.sin(h), y + offsets * np.cos(h)
+        return sum(np.sum((np.roll(p, 1) - 2 * p + np.roll(p, -1)) ** 2) for p in (px, py))
+    assert bending(d) < 0.6 * bending(np.zeros_like(d))     # the axis bends twice as much
+    rng = np.random.default_rng(0)
+    for i in rng.choice(len(d), 40, replace=False):        # no nudge of a point lowers it
+        for nudge in (-0.05, 0.05):
+            moved = d.copy()
+            moved[i] = np.clip(d[i] + nudge, -half, half)
+            assert bending(moved) >= bending(d) - 1e-9
+    # at the middle of each tight bend (radius under 20 m) it keeps to the inside, the apex
+    starts = np.cumsum([0.0] + [sum(lg for lg, _ in seg.pieces()) for seg in track.segments])
+    for seg, s0, s1 in zip(track.segments, starts, starts[1:]):
+        if seg.kind != "str" and seg.radius < 20.0:
+            apex = np.interp(0.5 * (s0 + s1), s, d, period=track.length)
+            assert (apex if seg.kind == "lft" else -apex) > 0.5
+
+
+def test_lanes_run_from_edge_to_edge_through_the_racing_line_and_keep_the_grip_limit():
+    track = E.Track.aalborg()
+    lanes, _, table = E.speed_profiles(track)
+    half = 0.5 * track.width - E.LANE_EDGE_M
+    bins = np.arange(lanes.shape[1]) * E.PROFILE_DS
+    s, d = E.racing_line(track)
+    assert lanes[E.N_LANES // 2] == pytest.approx(np.interp(bins, s, d, period=track.length))
+    assert np.all(lanes[0] == -half) and np.all(lanes[-1] == half)
+    assert np.all(np.diff(lanes, axis=0) >= 0.0)           # right to left, never crossing
+    # the edge lanes keep a constant offset d: where the axis's curvature k is one from 2 m
+    # behind a bin to 2 m past its look ahead, the lane's is k / (1 - k d)
+    k = track.curvature_at(bins[:, None] + np.arange(-2.0, E.PROFILE_AHEAD_M + 2.0, 0.25))
+    steady = np.all(k == k[:, :1], axis=1)
+    for lane, d in ((0, -half), (E.N_LANES - 1, half)):
+        kappa = np.abs(k[steady, 0] / (1 - k[steady, 0] * d))
+        for level, skill in enumerate(E.SKILLS):
+            v = table[level, lane, steady]
+            grip = skill.grip * 1.6 * (9.81 + E.DOWNFORCE_PER_MASS * v ** 2)
+            assert np.all(v ** 2 * kappa <= 1.01 * grip) and v.max() <= skill.top_kmh / 3.6
+            # full lock turns the heading at r = v tan(21 deg) / (2.64 (1 + (v / 90)^2)),
+            # eased to r / sqrt(1 + (r / 1.3)^2): enough for the curve at the profile's speed
+            r = v * math.tan(math.radians(21)) / (2.64 * (1 + (v / 90.0) ** 2))
+            assert np.all(v * kappa <= 1.01 * r / np.sqrt(1 + (r / 1.3) ** 2))
+    for lane in range(E.N_LANES):      # nor brakes harder than the grip along (within 3%: the
+        x, y, _ = track.point_at(bins, lanes[lane])        # profiles take lengths every 2 m)
+        step = np.hypot(np.diff(x), np.diff(y))
+        for level, skill in enumerate(E.SKILLS):
+            v = table[level, lane]
+            brake = skill.brake * 2.9 * (9.81 + E.DOWNFORCE_PER_MASS * v[1:] ** 2)
+            assert np.all(v[:-1] ** 2 - v[1:] ** 2 <= 2 * step * brake * 1.03)
+    assert np.all(np.diff(table.mean(axis=2), axis=0) < 0)  # slower levels slower on each lane
 
 
 # --- gymnasium, options ----------------------------------------------------------------------------
