@@ -131,6 +131,13 @@ def episode_seed(seed, episode):
     """An episode's reset seed, fixed by the run's seed so that a resumed run repeats exactly."""
     return (seed * 1_000_003 + episode) % 2**31
 
+def training_start(cfg, track, episode):
+    """Training episode k's reset seed and options: the random start (see TrainConfig)."""
+    seed = episode_seed(cfg.seed, episode)
+    u = np.random.default_rng(seed).uniform(size=2)
+    return seed, None if cfg.fixed_start or cfg.mode != "train" else {
+        "start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
+
 # -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
 def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=None):
     """One episode; with updates_per_step > 0 §4.2's training, exploring (the behaviour policy
@@ -280,10 +287,8 @@ def train(cfg, run_dir, track, resume=False):
     old_handler = signal.signal(signal.SIGINT, on_ctrl_c)
     try:
         while not run_done(cfg, state["episode"], state["env_steps"]) and not stop:
-            ep, seed = state["episode"] + 1, episode_seed(cfg.seed, state["episode"] + 1)
-            u = np.random.default_rng(seed).uniform(size=2)     # the random start (see config)
-            start = None if cfg.fixed_start or cfg.mode != "train" else {
-                "start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
+            ep = state["episode"] + 1
+            seed, start = training_start(cfg, track, ep)
             row, _ = run_episode(env, agent, seed, start, cfg.updates_per_step,
                                  min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"]))
             state.update(episode=ep, env_steps=state["env_steps"] + row["steps"],
