@@ -18,6 +18,12 @@ Where the paper is vague or wrong, and what this file does:
   quick steering reversals at speed slide real TORCS's car where ours holds its line (README,
   "Against real TORCS", the fast weaves), so weaving would cost an actor nothing here.
   It is a function of the state and the action, so the critic can learn it like eq. 10.
+* Beyond the paper: ``eta damage``, a cost of contact (``eta`` 0 by default; ``train.py
+  --traffic`` uses ``--contact-cost``), ``damage`` the damage our car took in the step (TORCS's
+  unit here: 0.1 per N s of impulse, ``torcs_env.DAMAGE_PER_NS``), so a hard hit costs more
+  than a touch. The reference charged -1 for a step whose damage rose, in place of eq. 10
+  (``TorcsEnv(damage_penalty=True)``); the paper, whose agent never met other cars in
+  training, charged nothing.
 * Vx's unit is not stated; the reference passes km/h. The environment passes m/s
   (``torcs_env.TorcsEnv``), which keeps the critic's Q values near 10^3 instead of 10^4, a
   scale at which §4.1's critic learning rate of 1e-3 is comfortable.
@@ -27,12 +33,13 @@ import numpy as np
 __all__ = ["reward", "reward_terms", "total"]
 
 
-def reward_terms(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0, kappa=0.0,
-                 literal_sin=False):
+def reward_terms(vx, angle, track_pos, steer=0.0, damage=0.0, alpha=1.0, beta=1.0, gamma=0.0,
+                 kappa=0.0, eta=0.0, literal_sin=False):
     """Each of eq. 10's four terms, signed as it enters the sum: a dict of ``progress``
     (Vx cos theta), ``transverse`` (-alpha Vx |sin theta|), ``offset`` (-gamma |trackPos|) and
-    ``speed_offset`` (-beta Vx |trackPos|); and ``steering`` (-kappa Vx |steer|, steer the
-    action's in [-1, 1]), not the paper's. Floats or numpy arrays (elementwise)."""
+    ``speed_offset`` (-beta Vx |trackPos|); and, not the paper's, ``steering`` (-kappa Vx
+    |steer|, steer the action's in [-1, 1]) and ``contact`` (-eta damage, the step's damage).
+    Floats or numpy arrays (elementwise)."""
     sin_theta = np.sin(angle) if literal_sin else np.abs(np.sin(angle))
     return {
         "progress": vx * np.cos(angle),
@@ -40,17 +47,20 @@ def reward_terms(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0
         "offset": -gamma * np.abs(track_pos),
         "speed_offset": -beta * vx * np.abs(track_pos),
         "steering": -kappa * vx * np.abs(steer),
+        "contact": -eta * damage,
     }
 
 
 def total(terms):
-    """R_t, the sum of the terms of ``reward_terms``: eq. 10, plus the steering cost."""
+    """R_t, the sum of the terms of ``reward_terms``: eq. 10, plus the costs of steering and
+    contact."""
     eq10 = terms["progress"] + terms["transverse"] + terms["offset"] + terms["speed_offset"]  # eq. 10
-    return eq10 + terms["steering"]
+    return eq10 + terms["steering"] + terms["contact"]
 
 
-def reward(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0, kappa=0.0,
-           literal_sin=False):
-    """Eq. 10 for one step (or elementwise over arrays), with the steering cost; see
-    ``reward_terms``."""
-    return total(reward_terms(vx, angle, track_pos, steer, alpha, beta, gamma, kappa, literal_sin))
+def reward(vx, angle, track_pos, steer=0.0, damage=0.0, alpha=1.0, beta=1.0, gamma=0.0,
+           kappa=0.0, eta=0.0, literal_sin=False):
+    """Eq. 10 for one step (or elementwise over arrays), with the costs of steering and
+    contact; see ``reward_terms``."""
+    return total(reward_terms(vx, angle, track_pos, steer, damage, alpha, beta, gamma, kappa,
+                              eta, literal_sin))

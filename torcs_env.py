@@ -1126,7 +1126,8 @@ class TorcsEnv(gym.Env):
     Out of range values are clipped (as the reference did); NaN, inf or not 3 numbers: error.
 
     ## Observation space
-    ``Box(29,) float32``, the reference's 29 values, each scaled as it did:
+    ``Box(29,) float32``, the reference's 29 values, each scaled as it did (``Box(65,)`` with
+    ``observe_opponents=True``, beyond the paper):
 
     | index | reading | raw unit | scaled |
     |---|---|---|---|
@@ -1136,14 +1137,16 @@ class TorcsEnv(gym.Env):
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
     | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
+    | 29-64 | with ``observe_opponents=True`` only: opponents, SCR's 36 sectors of 10 degrees clockwise from straight behind (29: [-180, -170) degrees, 47: [0, 10)), each the distance to the nearest car's CG in it | m, 200: none (always, alone) | / 200 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
     or any 19 angles in SCR's convention (degrees clockwise from the heading).
 
     ## Reward
     The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin; kappa, a
-    cost of steering at speed, 0 by default) with Vx = speedX in m/s and the action's steer,
-    its terms in ``info["reward_terms"]``; ``damage_penalty`` (compete mode)
+    cost of steering at speed, and eta, of contact, 0 by default) with Vx = speedX in m/s, the
+    action's steer and the step's damage, its terms in ``info["reward_terms"]``;
+    ``damage_penalty`` (compete mode)
     gives the reference's -1 instead on a step where our damage rose.
 
     ## Episode end
@@ -1154,7 +1157,10 @@ class TorcsEnv(gym.Env):
     ## Starting state
     Training: at rest on the start line's axis, along the track, in first gear, or with
     ``reset(options={"start_s": m, "start_speed_kmh": v})`` m along it at v (a lap is then a
-    track length of progress from there). Compete mode: on the grid.
+    track length of progress from there). Compete mode: on TORCS's grid behind the line, or,
+    with ``start_s`` and ``start_speed_kmh``, behind a point start_s m along the track, every
+    car moving at v (a rolling start; a lap is then a track length from there); options
+    ``start_position`` and ``opponent_skills`` change the constructor's for this episode.
 
     ## Info
     SCR's raw readings angle, track, trackPos, speedX/Y/Z (km/h), wheelSpinVel, rpm, gear,
@@ -1188,7 +1194,8 @@ class TorcsEnv(gym.Env):
                  max_steps=60000, max_laps=None, rangefinder_angles="reference",
                  reward_kwargs=None, no_progress_window_s=10.0, no_progress_kmh=5.0,
                  render_mode=None, render_view="track", render_size=600,
-                 n_opponents=None, start_position=None, opponent_skills=None,
+                 observe_opponents=False, n_opponents=None, start_position=None,
+                 opponent_skills=None,
                  opponents_see=None, damage_penalty=None, grid_jitter_m=None):
         _require(mode in ("train", "compete"), "mode", "'train' or 'compete'", mode)
         race = dict(n_opponents=n_opponents, start_position=start_position,
@@ -1230,8 +1237,11 @@ class TorcsEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
         self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
                                        np.array([1, 1, 1], np.float32), dtype=np.float32)
-        low = np.array([-1] + [-1 / RANGE_MAX] * 19 + [-np.inf] * 8 + [0], np.float32)
-        high = np.array([1] + [1] * 19 + [np.inf] * 8 + [1], np.float32)
+        self.observe_opponents = bool(observe_opponents)
+        sectors = OPPONENT_SECTORS if self.observe_opponents else 0
+        low = np.array([-1] + [-1 / RANGE_MAX] * 19 + [-np.inf] * 8 + [0] + [0] * sectors,
+                       np.float32)
+        high = np.array([1] + [1] * 19 + [np.inf] * 8 + [1] + [1] * sectors, np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.n_opponents, self.opponent_skills = 0, ()
         self.opponents_see, self.damage_penalty = bool(opponents_see), bool(damage_penalty)
@@ -1240,35 +1250,45 @@ class TorcsEnv(gym.Env):
         n = 9 if n_opponents is None else n_opponents
         _require(isinstance(n, (int, np.integer)) and 1 <= n <= 39, "n_opponents",
                  "an integer in [1, 39]", n)
-        start = 5 if start_position is None else start_position
-        _require(isinstance(start, (int, np.integer)) and 1 <= start <= n + 1, "start_position",
-                 f"an integer in [1, {n + 1}] (the grid places of {n} opponents and ours)", start)
-        names = default_field(n) if opponent_skills is None else tuple(opponent_skills)
-        _require(len(names) == n and all(k in SKILL_NAMES for k in names), "opponent_skills",
-                 f"{n} names from {list(SKILL_NAMES)}", opponent_skills)
+        self.n_opponents = int(n)
+        start, names = self._field(5 if start_position is None else start_position,
+                                   default_field(n) if opponent_skills is None else opponent_skills)
         jitter = 0.2 if grid_jitter_m is None else grid_jitter_m
         _require(isinstance(jitter, (int, float)) and 0 <= jitter <= 1.0, "grid_jitter_m",
                  "a number in [0, 1] m", jitter)
-        self.n_opponents, self.start_position, self.grid_jitter_m = int(n), int(start), jitter
+        self.start_position, self.grid_jitter_m = start, jitter
         self.opponent_skill_names = names       # reset(seed) shuffles them over the grid
+
+    def _field(self, start, names):
+        """(our grid place, the opponents' skills), checked."""
+        n = self.n_opponents
+        _require(isinstance(start, (int, np.integer)) and 1 <= start <= n + 1, "start_position",
+                 f"an integer in [1, {n + 1}] (the grid places of {n} opponents and ours)", start)
+        _require(not isinstance(names, str) and len(names) == n
+                 and all(k in SKILL_NAMES for k in names), "opponent_skills",
+                 f"{n} names from {list(SKILL_NAMES)}", names)
+        return int(start), tuple(names)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         options = dict(options or {})
         start_s, start_kmh = options.pop("start_s", 0.0), options.pop("start_speed_kmh", 0.0)
+        field = {k: options.pop(k) for k in ("start_position", "opponent_skills") if k in options}
         if options:
             raise ValueError(f"reset: unknown options {sorted(options)}")
         if not (isinstance(start_s, (int, float)) and isinstance(start_kmh, (int, float))
                 and math.isfinite(start_s) and 0 <= start_kmh < math.inf):
             raise ValueError(f"reset: start_s must be a finite number and start_speed_kmh >= 0,"
                              f" got {start_s!r}, {start_kmh!r}")
-        if (start_s or start_kmh) and self.mode == "compete":
-            raise ValueError("reset: start_s and start_speed_kmh are for training mode only")
+        if field and self.mode == "train":
+            raise ValueError(f"reset: {', '.join(field)}: compete-mode options")
         if self.mode == "train":
             self._cars = [CarState(*self.track.point_at(float(start_s)), start_kmh / MS_TO_KMH)]
             self._race, self._drivers = np.zeros(1), None
         else:
-            self._race = self._grid()
+            self._race = self._grid(float(start_s), start_kmh / MS_TO_KMH, *self._field(
+                field.get("start_position", self.start_position),
+                field.get("opponent_skills", self.opponent_skill_names)))
         # the line each car crosses next: 0 from behind it (the grid), else 1 (a lap ends)
         self._next_line = np.where(self._race < 0.0, 0, 1)
         n = len(self._cars)
@@ -1330,20 +1350,22 @@ class TorcsEnv(gym.Env):
         """Each opponent's completed lap times (s), in the order of opponent_poses."""
         return [list(times) for times in self._lap_times[1:]]
 
-    def _grid(self):
-        """Compete mode's cars on the grid, opponents' skills shuffled; their race distances."""
+    def _grid(self, start_s, speed, start_position, skills):
+        """Compete mode's cars on TORCS's grid, its line at start_s, all moving at speed (m/s),
+        ours in start_position, the opponents' skills shuffled; their race distances."""
         n, rng = self.n_opponents + 1, self.np_random
-        self.opponent_skills = tuple(self.opponent_skill_names[k]
-                                     for k in rng.permutation(self.n_opponents))
+        self.opponent_skills = tuple(skills[k] for k in rng.permutation(self.n_opponents))
         behind, offset = starting_grid(self.track, n)
-        ours = self.start_position - 1
+        ours = start_position - 1
         place = [ours] + [p for p in range(n) if p != ours]         # grid place of each car
         jitter = rng.uniform(-self.grid_jitter_m, self.grid_jitter_m, (2, n))
         jitter[:, 0] = 0.0                                           # ours stands exactly
         s0, d0 = -(behind[place] + jitter[0]), offset[place] + jitter[1]
-        self._cars = [CarState(*self.track.point_at(s, d)) for s, d in zip(s0, d0)]
+        self._cars = [CarState(*self.track.point_at(start_s + s, d), speed)
+                      for s, d in zip(s0, d0)]
         skills = [SKILLS[SKILL_NAMES.index(k)] for k in self.opponent_skills]
-        self._drivers = ScriptedDrivers(self.track, skills, self.control_dt, s0[1:], d0[1:])
+        self._drivers = ScriptedDrivers(self.track, skills, self.control_dt, start_s + s0[1:],
+                                        d0[1:])
         return s0
 
     def _advance(self, controls):
@@ -1407,6 +1429,7 @@ class TorcsEnv(gym.Env):
             "opponents": sensor, "damage": float(self._damage[0]),
             "pose": (float(x), float(y), float(_wrap(yaw))),
             "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
+                                              self._damage[0] - self._damage_seen,
                                               **self.reward_kwargs),
             "grip_use": grip_use,
         }
@@ -1415,6 +1438,8 @@ class TorcsEnv(gym.Env):
                         race_distances=self._race.copy(), collisions=self._collisions)
         obs = scaled_observation(angle, self._ranges, track_pos, info["speedX"], info["speedY"],
                                  0.0, wheel_spin, scr_rpm)
+        if self.observe_opponents:            # the reference client's scaling: 1 = no car
+            obs = np.concatenate((obs, (sensor / OPPONENT_NONE).astype(np.float32)))
         return obs, info
 
     def _count_laps(self, ds):

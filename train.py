@@ -3,6 +3,7 @@
     python train.py                      # §4.2: 200 episodes (on until 20000 steps), the race
     python train.py --episodes 20        # exactly 20 episodes;  --resume RUN_DIR continues one
     python train.py --eval results/actor_aalborg.pt --mode compete   # evaluate only
+    python train.py --traffic            # beyond the paper: trained among cars, seeing them
 
 §4.1's hyperparameters are ddpg.DDPGConfig's defaults. §4.2: about 200 episodes alone, each
 ending off the track or facing backwards (ours also after a lap or 2500 steps), then a race
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 
 from ddpg import DDPG, DDPGConfig
-from torcs_env import SKILL_NAMES, Track, TorcsEnv
+from torcs_env import OPPONENT_SECTORS, SKILL_NAMES, Track, TorcsEnv
 
 RUNS = Path("runs")
 # §4.2's field. The paper's car "easily" overtook its 9 TORCS robots and led after one or two
@@ -65,6 +66,12 @@ class TrainConfig:
     # at speed slide real TORCS's car where ours holds its line (README, "Against real TORCS").
     steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
                              "0: eq. 10 alone, the paper's)")
+    # Beyond the paper (README, "Racing in traffic"): each episode among 9 scripted cars of
+    # random skills, from a random grid place at a random point (a rolling start), seeing them
+    # (the observation's 36 opponents sectors), with a cost of contact; chosen on races.
+    traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
+    contact_cost: float = flag(0.05, "with --traffic: eta of reward.py's -eta damage (default "
+                               "{contact_cost})")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
     eval_every: int = 2             # episodes between the drives that choose actor_best.pt,
@@ -123,8 +130,9 @@ def load_track(spec, source="--track"):
 
 def make_env(cfg, track, mode, max_steps, max_laps):
     race = {"n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
+    costs = {"kappa": cfg.steer_cost, "eta": cfg.contact_cost if cfg.traffic else 0.0}
     return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
-                    max_laps=max_laps, reward_kwargs={"kappa": cfg.steer_cost},
+                    max_laps=max_laps, reward_kwargs=costs, observe_opponents=cfg.traffic,
                     **(race if mode == "compete" else {}))
 
 def episode_seed(seed, episode):
@@ -132,11 +140,19 @@ def episode_seed(seed, episode):
     return (seed * 1_000_003 + episode) % 2**31
 
 def training_start(cfg, track, episode):
-    """Training episode k's reset seed and options: the random start (see TrainConfig)."""
+    """Training episode k's reset seed and options: the random start (see TrainConfig); in
+    traffic also our grid place and the field's skills."""
     seed = episode_seed(cfg.seed, episode)
-    u = np.random.default_rng(seed).uniform(size=2)
-    return seed, None if cfg.fixed_start or cfg.mode != "train" else {
-        "start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(size=2)
+    if cfg.fixed_start or (cfg.mode != "train" and not cfg.traffic):
+        return seed, None
+    start = {"start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
+    if cfg.traffic:
+        n = len(cfg.opponents)
+        start.update(start_position=int(rng.integers(1, n + 2)),
+                     opponent_skills=tuple(rng.choice(SKILL_NAMES, n).tolist()))
+    return seed, start
 
 # -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
 def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=None):
@@ -175,21 +191,24 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
 
 # -------- Choosing the best actor, on drives of its own ------------------------------------------
 def select_best(agent, track, cfg, run_dir, state):
-    """A greedy lap from each of cfg.select_starts at rest, scored by laps, then (all lapped) less
-    time, else more distance; the best actor so far is actor_best.pt. Their evals.csv rows."""
-    env = make_env(cfg, track, "train", cfg.eval_max_steps, 1)
+    """A greedy lap from each of cfg.select_starts at rest (with --traffic: 5th of the field,
+    its grid there), scored by laps, then fewer collisions, then (all lapped) less time, else
+    more distance; the best actor so far is actor_best.pt. Their evals.csv rows."""
+    env = make_env(cfg, track, "compete" if cfg.traffic else "train", cfg.eval_max_steps, 1)
     starts = [f * track.length for f in cfg.select_starts]
     drives = [run_episode(env, agent, episode_seed(cfg.seed, -3), {"start_s": s})[0]
               for s in starts]
     laps = sum(d["laps"] for d in drives)
-    score = [laps, -cfg.control_dt * sum(d["steps"] for d in drives) if laps == len(drives)
+    score = [laps, -sum(d["collisions"] for d in drives),
+             -cfg.control_dt * sum(d["steps"] for d in drives) if laps == len(drives)
              else sum(d["distance_m"] for d in drives)]
     best = state["best_score"] is None or score > state["best_score"]
     if best:
         state["best_score"] = score
         agent.save_actor(run_dir / "actor_best.pt")
     print(f"  selection drives: {laps}/{len(drives)} laps, m: "
-          f"{[round(d['distance_m']) for d in drives]}" + "  (new best)" * best)
+          f"{[round(d['distance_m']) for d in drives]}" + f", {-score[1]} collisions" * cfg.traffic
+          + "  (new best)" * best)
     return [{**d, "episode": state["episode"], "env_steps": state["env_steps"], "start_m": s,
              "time_s": d["steps"] * cfg.control_dt, "new_best": int(best)}
             for s, d in zip(starts, drives)]
@@ -348,6 +367,10 @@ def parse_args(argv):
              "continues a run as configured: only --threads and the budgets may change"),
             ("eval_episodes" in a and "eval" not in a, "--eval-episodes needs --eval ACTOR.pt"),
             (a.get("mode", "train") not in ("train", "compete"), "--mode: train or compete"),
+            (a.get("traffic") and a.get("mode", "compete") != "compete",
+             "--traffic trains and races in compete mode"),
+            (a.get("contact_cost", 0) < 0,
+             f"--contact-cost must be at least 0, got {a.get('contact_cost')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
              f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
             (a.get("steer_cost", 0) < 0,
@@ -356,6 +379,8 @@ def parse_args(argv):
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:
             p.error(message)
+    if a.get("traffic"):
+        a["mode"] = "compete"
     if "episodes" in a:
         a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes
     if "ddpg" in a:
@@ -389,6 +414,13 @@ def main(argv=None):
     track = load_track(cfg.track)               # a bad --track stops before any folder is made
     if actor:
         agent = checked(DDPG.load_actor, actor, "--eval")
+        # the observation it was trained on, from its width: the paper's 29, or 65 in traffic
+        sees = {29: False, 29 + OPPONENT_SECTORS: True}.get(agent.obs_dim)
+        if sees is None or (cfg.traffic and not sees):
+            raise SystemExit(f"--eval {actor}: an actor of {agent.obs_dim} observations; "
+                             + ("--traffic needs one that sees the 36 opponents sectors (65)"
+                                if sees is False else "train.py's see 29 or 65 (--traffic)"))
+        cfg = dataclasses.replace(cfg, traffic=sees)
         run_dir = run_dir or RUNS / f"eval-{actor.stem}-{cfg.mode}-s{cfg.seed}"
         for i in range(n_eval):         # grids K..K+n-1, each in a sub-folder if there are several
             c = dataclasses.replace(cfg, seed=cfg.seed + i)

@@ -163,6 +163,75 @@ def test_opponents_sensor_in_info_and_rangefinders_see_cars_only_when_asked():
     assert E.TorcsEnv().reset(seed=0)[1]["opponents"].tolist() == [200.0] * 36
 
 
+def test_observe_opponents_appends_the_36_sectors_over_200_to_the_29_values():
+    plain, seeing = E.TorcsEnv(), E.TorcsEnv(observe_opponents=True)
+    assert seeing.observation_space.shape == (65,)
+    for options in (None, {"start_s": 900.0, "start_speed_kmh": 90.0}):   # alone: no car, 1.0
+        a, b = plain.reset(seed=3, options=options)[0], seeing.reset(seed=3, options=options)[0]
+        for _ in range(5):
+            np.testing.assert_array_equal(b[:29], a)
+            assert b.dtype == np.float32 and np.all(b[29:] == 1.0)
+            assert seeing.observation_space.contains(b)
+            a, b = plain.step([0.1, 0.5, 0.0])[0], seeing.step([0.1, 0.5, 0.0])[0]
+    env = compete(observe_opponents=True)
+    env.reset(seed=1)
+    hold_still(env)
+    place(env, 0, 40.0, 0.0)
+    place(env, 1, 60.0, -0.5)                  # 20 m ahead, 1.4 deg right: sector [0, 10)
+    place(env, 2, 30.0, 3.0)                   # behind-left: sector [-180 + 10 k, -170 + 10 k)
+    for k in range(3, 10):
+        place(env, k, 600.0 + 20 * k, 0.0)
+    obs, _, _, _, info = env.step([0.0, 0.0, 1.0])
+    assert np.array_equal(obs[29:], (info["opponents"] / 200.0).astype(np.float32))
+    x, y, yaw = info["pose"]
+    ox, oy = info["opponent_poses"][1, :2]
+    k = int(((math.degrees(yaw - math.atan2(oy - y, ox - x)) + 180.0) % 360.0) // 10)
+    assert 0 <= k < 9                                          # behind, on our left
+    assert obs[29 + k] == pytest.approx(math.hypot(ox - x, oy - y) / 200.0, rel=1e-6)
+    assert obs[29 + 18] == pytest.approx(math.hypot(20.0, 0.5) / 200.0, abs=1e-5)
+    assert np.sum(obs[29:] < 1.0) == 2 and env.observation_space.contains(obs)
+
+
+def test_a_rolling_start_is_the_grid_moved_along_the_track_and_moving():
+    grid, rolling = compete(grid_jitter_m=0.0), compete(grid_jitter_m=0.0)
+    grid.reset(seed=4)
+    field = ("novice",) * 4 + ("pro",) * 5
+    _, info = rolling.reset(seed=4, options={"start_s": 1000.0, "start_speed_kmh": 72.0,
+                                             "start_position": 2, "opponent_skills": field})
+    assert sorted(rolling.opponent_skills) == sorted(field) and info["racePos"] == 2
+    assert info["speedX"] == pytest.approx(72.0, rel=1e-6) and info["gear"] == 2
+    assert all(math.hypot(c.vx, c.vy) == pytest.approx(20.0) for c in rolling._cars)
+    def places(env, shift):                    # the grid's slots (m along, m across), as a set
+        s, d, _ = env.track.project(*np.array([c.pose[:2] for c in env._cars]).T)
+        return sorted(zip(np.round((s - shift) % env.track.length, 1), np.round(d, 2)))
+    assert places(rolling, 1000.0) == places(grid, 0.0)
+    for options, message in (({"start_position": 11}, "start_position"),
+                             ({"opponent_skills": ["pro"] * 8}, "opponent_skills"),
+                             ({"opponent_skills": "pro"}, "opponent_skills")):
+        with pytest.raises(ValueError, match=message):
+            rolling.reset(options=options)
+    rolling.reset(seed=4)                      # the constructor's field again
+    assert sorted(rolling.opponent_skills) == sorted(E.default_field(9))
+
+
+def test_the_contact_cost_charges_the_steps_damage_in_the_reward():
+    env = compete(reward_kwargs={"eta": 0.05})
+    env.reset(seed=0)
+    hold_still(env)
+    place(env, 0, 40.0, 0.0, speed=15.0)
+    place(env, 1, 52.0, 0.0)                    # a stopped car 12 m ahead: we hit it
+    for _ in range(20):
+        before = env._damage[0]
+        _, r, _, _, info = env.step([0.0, 1.0, 0.0])
+        rise = info["damage"] - before
+        terms = info["reward_terms"]
+        assert terms["contact"] == pytest.approx(-0.05 * rise)
+        assert r == pytest.approx(sum(terms.values()))
+        if rise > 0:
+            break
+    assert rise > 0 and terms["contact"] < 0
+
+
 # --- contact ---------------------------------------------------------------------------------------
 
 def test_contact_pushes_apart_damages_both_and_counts_one_collision():

@@ -385,8 +385,8 @@ def test_reset_options_place_and_launch_the_car_and_laps_count_from_there():
                              ({"start_s": float("nan")}, "start_s"), ({"speed": 1}, "unknown")):
         with pytest.raises(ValueError, match=message):
             env.reset(options=options)
-    with pytest.raises(ValueError, match="training mode"):
-        E.TorcsEnv(mode="compete").reset(options={"start_s": 10.0})
+    with pytest.raises(ValueError, match="start_position: compete-mode"):
+        env.reset(options={"start_position": 2})
 
 
 # --- actions and options ---------------------------------------------------------------------------

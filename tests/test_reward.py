@@ -90,3 +90,14 @@ def test_steering_cost_is_off_by_default_and_grows_with_speed_and_steer():
     assert t["steering"] == pytest.approx(-0.2 * 30 * 0.5)
     assert reward(30.0, 0.0, 0.0, steer=-0.5, kappa=0.2) == pytest.approx(30.0 - 3.0)
     assert reward(30.0, 0.0, 0.0, steer=0.5, kappa=0.2) == reward(30.0, 0.0, 0.0, -0.5, kappa=0.2)
+
+
+def test_contact_cost_is_off_by_default_and_charges_the_steps_damage():
+    # Not the paper's: -eta damage, the damage our car took in the step
+    assert reward_terms(30.0, 0.0, 0.0, damage=50.0)["contact"] == 0.0
+    assert reward(30.0, 0.0, 0.0, damage=50.0) == 30.0                    # eta 0 by default
+    assert reward(30.0, 0.0, 0.0, eta=0.1) == 30.0                        # no damage, no cost
+    t = reward_terms(30.0, 0.0, 0.0, damage=50.0, eta=0.1)
+    assert t["contact"] == pytest.approx(-5.0)
+    assert reward(30.0, 0.0, 0.0, 0.0, 50.0, eta=0.1) == pytest.approx(25.0)
+    assert reward(30.0, 0.0, 0.0, damage=100.0, eta=0.1) == pytest.approx(20.0)   # twice the hit

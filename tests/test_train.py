@@ -295,6 +295,8 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--opponents", "pro,pro,pro,champion"], "--opponents: 4 to 39"),
                           (["--start-kmh", "400"], "--start-kmh must be in [0, 300]"),
                           (["--steer-cost", "-0.1"], "--steer-cost must be at least 0"),
+                          (["--contact-cost", "-1"], "--contact-cost must be at least 0"),
+                          (["--traffic", "--mode", "train"], "--traffic trains and races in"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -333,3 +335,26 @@ def test_eval_races_n_grids(tiny, tmp_path):
     assert seeds == [7, 8]
     grids = [np.load(out / f"eval{i}" / "eval_race.npz")["opponent_skills"] for i in (0, 1)]
     assert grids[0].tolist() != grids[1].tolist()        # two grids, shuffled by their seeds
+
+
+def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(tiny, tmp_path):
+    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1")
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["traffic"] and cfg["mode"] == "compete" and cfg["contact_cost"] == 0.1
+    actor = DDPG.load_actor(run_dir / "actor_best.pt")
+    assert actor.obs_dim == 65
+    race = np.load(run_dir / "eval_race.npz")
+    assert len(race["opponent_skills"]) == 9
+    # the training episodes: random places, fields and points, every start seeded by the run
+    starts = [train.training_start(train.TrainConfig(**cfg), Track.aalborg(), k)[1]
+              for k in range(1, 200)]
+    assert {s["start_position"] for s in starts} == set(range(1, 11))
+    assert len({s["opponent_skills"] for s in starts}) == len(starts)
+    assert max(s["start_s"] for s in starts) > 0.9 * Track.aalborg().length
+    # its file says what it sees: it races seeing cars without --traffic; the paper's cannot
+    out = tmp_path / "eval"
+    train.main(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete",
+                "--eval-max-steps", "20", "--run-dir", str(out)])
+    assert json.loads((out / "config.json").read_text())["traffic"]
+    with pytest.raises(SystemExit, match="29 observations; --traffic needs one that sees"):
+        train.main(["--eval", str(tiny / "actor_best.pt"), "--traffic", "--run-dir", str(out)])
