@@ -70,7 +70,7 @@ class TrainConfig:
     # random skills, from a random grid place at a random point (a rolling start), seeing them
     # (the observation's 36 opponents sectors), with a cost of contact; chosen on races.
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
-    contact_cost: float = flag(0.05, "with --traffic: eta of reward.py's -eta damage (default "
+    contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
                                "{contact_cost})")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
