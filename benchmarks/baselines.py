@@ -134,8 +134,9 @@ class Evaluator:
                           train_s=self.rows[-1]["train_s"])
         train.save(self.run_dir / "evals.csv", self.rows, COLUMNS)
         train.save(self.run_dir / "state.json", self.state)
-        print(f"  {self.run_dir.name}: {env_steps} steps, {m['laps']} greedy laps "
-              f"({m['best_lap_s'] or '-'} s), {m['distance_m']:.0f} m", flush=True)
+        lap = f"{m['best_lap_s']:.1f}" if m["best_lap_s"] else "-"
+        print(f"  {self.run_dir.name}: {env_steps} steps, {m['laps']} greedy laps ({lap} s), "
+              f"{m['distance_m']:.0f} m", flush=True)
         return done
 
 

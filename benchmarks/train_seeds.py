@@ -4,7 +4,8 @@
     python benchmarks/train_seeds.py --report --races 10    # tabulates only, and 10 races a seed
     python benchmarks/train_seeds.py --report --tracks      # each seed's actor on unseen tracks
 
-Each seed's run is the default `python train.py --seed K` in RUNS/seed<K>/ (log: seed<K>.log).
+Each seed's run is the default `python train.py --seed K` in RUNS/seed<K>/ (log: seed<K>.log);
+with --traffic, `python train.py --traffic --seed K` in RUNS/traffic-seed<K>/.
 A seed whose folder holds summary.json has finished and is skipped; one with a checkpoint is
 resumed; so an interrupted benchmark continues where it stopped. --report never trains.
 
@@ -36,7 +37,7 @@ TRACKS = ROOT.parent / "shared" / "torcs-tracks"
 RACE_SEEDS = 1000     # --races' grids: train.py --eval --seed 1000, 1001, ...
 
 
-def start_training(seed, run_dir, threads):
+def start_training(seed, run_dir, threads, extra=()):
     """Popen of the seed's train.py (new or resumed); None when it has finished."""
     if (run_dir / "summary.json").is_file():
         return None
@@ -45,7 +46,7 @@ def start_training(seed, run_dir, threads):
     elif (run_dir / "episodes.csv").is_file():
         raise SystemExit(f"{run_dir}: a run that saved no checkpoint yet; delete it to restart")
     else:
-        args = ["--seed", str(seed), "--run-dir", str(run_dir)]
+        args = [*extra, "--seed", str(seed), "--run-dir", str(run_dir)]
     args += ["--threads", str(threads)] if threads else []
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     log = open(run_dir.parent / f"{run_dir.name}.log", "a")
@@ -102,7 +103,7 @@ def claims_row(seed, run_dir):
 def races_row(seed, run_dir, n, opponents=None):
     """n races of the seed's best actor from 5th, on grids seeded RACE_SEEDS.. (never trained),
     against train.py's field or ``opponents`` (as train.py --opponents)."""
-    out = run_dir.parent / (f"races-seed{seed}" + (f"-{opponents}" if opponents else ""))
+    out = run_dir.parent / (f"races-{run_dir.name}" + (f"-{opponents}" if opponents else ""))
     field = ["--opponents", opponents] if opponents else []
     quietly(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete", "--seed",
              str(RACE_SEEDS), "--eval-episodes", str(n), "--run-dir", str(out), *field])
@@ -140,17 +141,21 @@ def main(argv=None):
     p.add_argument("--runs-dir", type=Path, default=ROOT / "runs",
                    help="holds seed<K>/ (default runs/)")
     p.add_argument("--report", action="store_true", help="only tabulate finished runs; never train")
+    p.add_argument("--traffic", action="store_true", help="train.py --traffic's runs instead")
     p.add_argument("--parallel", type=int, default=1, help="trainings at once (1: honest minutes)")
     p.add_argument("--threads", type=int, default=0, help="train.py --threads of each training")
     p.add_argument("--races", type=int, default=0, metavar="N", help="N more races per seed")
     p.add_argument("--opponents", help="--races' field, as train.py --opponents (default: its)")
     p.add_argument("--tracks", action="store_true", help="the actors on the other tracks")
     p.add_argument("--actor", type=Path, help="--tracks drives this actor too")
-    p.add_argument("--out", type=Path, default=ROOT / "results" / "seeds.md", help="long tables")
+    p.add_argument("--out", type=Path, help="long tables (default results/seeds.md; --traffic: "
+                   "results/traffic-seeds.md)")
     a = p.parse_args(argv)
     if a.parallel < 1 or a.races < 0 or a.threads < 0:
         p.error("--parallel must be >= 1, --races and --threads >= 0")
-    runs = {s: a.runs_dir.resolve() / f"seed{s}" for s in a.seeds}
+    prefix = "traffic-seed" if a.traffic else "seed"
+    a.out = a.out or ROOT / "results" / ("traffic-seeds.md" if a.traffic else "seeds.md")
+    runs = {s: a.runs_dir.resolve() / f"{prefix}{s}" for s in a.seeds}
     if a.report:
         if missing := [str(d) for d in runs.values() if not (d / "summary.json").is_file()]:
             raise SystemExit(f"--report: no finished run in {', '.join(missing)} (run without "
@@ -158,7 +163,8 @@ def main(argv=None):
     pending = list(runs.items())
     while pending and not a.report:
         batch, pending = pending[:a.parallel], pending[a.parallel:]
-        procs = {seed: start_training(seed, run_dir, a.threads) for seed, run_dir in batch}
+        procs = {seed: start_training(seed, run_dir, a.threads, ["--traffic"] * a.traffic)
+                 for seed, run_dir in batch}
         procs = {seed: proc for seed, proc in procs.items() if proc is not None}
         try:
             failed = [seed for seed, proc in procs.items() if proc.wait() != 0]

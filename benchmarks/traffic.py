@@ -1,0 +1,107 @@
+"""Beyond the paper: the traffic actor (train.py --traffic) against the paper-faithful one, side
+by side on the same race grids.
+
+    python benchmarks/traffic.py [--actors results/actor_aalborg.pt results/actor_traffic.pt ...]
+                                 [--races 10] [--gif]
+
+Each actor races from 5th, 3 laps, on the grids seeded 1000.. (train.py --eval --seed 1000
+--eval-episodes N, as benchmarks/train_seeds.py's races: seeds no training used), against both
+fields: train.PAPER_FIELD (the slower levels) and TorcsEnv's default (every level). Each
+evaluation also drives the actor alone from the line first (2 laps). Per actor and field: our
+collisions per race (median), races finished (3 laps, not off the track or backwards), places,
+leading after at most 2 laps; alone, the best lap. The first two actors are drawn per race in
+results/traffic.png; --gif writes the second actor's first race as results/traffic_race.gif.
+Tables in results/traffic.md. Races already run (RUNS/traffic-races/...) are read again.
+"""
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import plot  # noqa: E402
+import train  # noqa: E402
+from torcs_env import default_field  # noqa: E402
+from train_seeds import RACE_SEEDS, markdown, quietly  # noqa: E402
+
+FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
+
+
+def races(actor, field, n, runs_dir):
+    """The n races' summaries of ``actor`` against ``field`` (and its folders)."""
+    out = runs_dir / f"{Path(actor).stem}-{field.replace(' ', '-')}"
+    folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
+    if not all((d / "summary.json").is_file() for d in folders):
+        quietly(["--eval", str(actor), "--mode", "compete", "--seed", str(RACE_SEEDS),
+                 "--eval-episodes", str(n), "--opponents", FIELDS[field], "--run-dir", str(out)])
+    return [json.loads((d / "summary.json").read_text()) for d in folders], folders
+
+
+def row(actor, field, summaries):
+    r = [s["race"] for s in summaries]
+    finished = [x["end_reason"] == "max_laps" for x in r]
+    collisions = [x["collisions"] for x in r]
+    return {"actor": Path(actor).name, "field": field,
+            "collisions": collisions, "median": statistics.median(collisions),
+            "finished": f"{sum(finished)}/{len(r)}",
+            "final P": [x["final_position"] for x in r],
+            "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{len(r)}",
+            "best lap alone s": summaries[0]["alone"]["best_lap_s"]}
+
+
+def figure(rows, path):
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+    for (field_rows, ax_row) in zip([[r for r in rows if r["field"] == f] for f in FIELDS], axes):
+        x = np.arange(len(field_rows[0]["collisions"]))
+        for k, (r, colour) in enumerate(zip(field_rows, ("tab:gray", "tab:blue"))):
+            ax_row[0].bar(x + (k - 0.5) * 0.4, r["collisions"], 0.4, color=colour, label=r["actor"])
+            ax_row[1].bar(x + (k - 0.5) * 0.4, r["final P"], 0.4, color=colour, label=r["actor"])
+        ax_row[0].set(ylabel=f"{field_rows[0]['field']}\ncollisions in the race")
+        ax_row[1].set(ylabel="final place (1 = won)", ylim=(10.5, 0.5))
+    for ax in axes[1]:
+        ax.set(xlabel=f"race grid (seed {RACE_SEEDS} + k)", xticks=x)
+    axes[0][0].legend()
+    fig.suptitle("Racing in traffic: the paper-faithful actor and the traffic actor on the same "
+                 "grids, 3 laps from 5th")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--actors", nargs="+", type=Path, default=[
+        ROOT / "results" / "actor_aalborg.pt", ROOT / "results" / "actor_traffic.pt"])
+    p.add_argument("--races", type=int, default=10)
+    p.add_argument("--gif", action="store_true", help="the second actor's first race, as a GIF")
+    p.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "traffic-races")
+    a = p.parse_args(argv)
+    if missing := [str(x) for x in a.actors if not x.is_file()]:
+        p.error(f"--actors: no such file: {', '.join(missing)}")
+    if len(a.actors) < 2 or a.races < 1:
+        p.error("--actors needs two files at least (the first two are drawn), --races 1 or more")
+    rows, first_race = [], None
+    for actor in a.actors:
+        for field in FIELDS:
+            summaries, folders = races(actor, field, a.races, a.runs_dir)
+            rows.append(row(actor, field, summaries))
+            if actor == a.actors[1] and first_race is None:
+                first_race = folders[0]
+    text = markdown(rows)
+    train.save(ROOT / "results" / "traffic.md",
+               "# The paper-faithful and the traffic actor on the same grids\n\n" + text)
+    figure([r for r in rows if r["actor"] in (a.actors[0].name, a.actors[1].name)],
+           ROOT / "results" / "traffic.png")
+    if a.gif:
+        run = plot.read_run(first_race)
+        plot.race_gif(train.load_track(run["cfg"].track), run["race"], run["cfg"].control_dt,
+                      ROOT / "results" / "traffic_race.gif")
+    print(text + "\n(results/traffic.md, results/traffic.png)")
+
+
+if __name__ == "__main__":
+    main()
