@@ -72,6 +72,8 @@ class TrainConfig:
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
                                "{contact_cost})")
+    init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
+                           "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt)")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
     eval_every: int = 2             # episodes between the drives that choose actor_best.pt,
@@ -261,6 +263,21 @@ def evaluate(cfg, track, agent, run_dir, label, race=True):
     return summary
 
 # -------- §4.2 The training loop: progress, Ctrl-C, resume ---------------------------------------
+def start_actor_from(agent, path):
+    """Agent's actor mu and its target mu' set to a saved actor's weights; the inputs that actor
+    did not have (the 36 opponents sectors after its 29) weighted 0, so it drives as it did."""
+    saved = checked(DDPG.load_actor, path, "--init-actor")
+    weights = saved.actor.state_dict()
+    first = weights["net.0.weight"]
+    if saved.obs_dim > agent.obs_dim or first.shape[0] != agent.config.hidden1:
+        raise SystemExit(f"--init-actor {path}: an actor of {saved.obs_dim} observations and "
+                         f"{first.shape[0]} units cannot start one of {agent.obs_dim} and "
+                         f"{agent.config.hidden1}")
+    weights["net.0.weight"] = torch.cat(
+        (first, first.new_zeros(first.shape[0], agent.obs_dim - saved.obs_dim)), dim=1)
+    for mu in (agent.actor, agent.actor_target):
+        mu.load_state_dict(weights)
+
 def run_done(cfg, episode, env_steps):
     return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
 
@@ -295,6 +312,8 @@ def train(cfg, run_dir, track, resume=False):
     else:
         agent = DDPG(env.observation_space.shape[0], env.action_space, seed=cfg.seed,
                      device=cfg.device, **cfg.ddpg)
+        if cfg.init_actor:
+            start_actor_from(agent, Path(cfg.init_actor))
         state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "eval_rows": 0}
         rows, evals = [], []
     print(f"run folder: {run_dir}" + f", resuming after episode {state['episode']}" * resume)
