@@ -38,6 +38,7 @@ class DDPGConfig:
     noise_sigma: Optional[Tuple[float, ...]] = None  # TORCS, generic values otherwise
     gaussian_sigma: float = 0.1     # "gaussian": std as a fraction of each dim's half-range
     epsilon_decay_steps: int = 100_000  # noise scale epsilon: 1 -> 0 linearly over these steps
+    critic_warmup_updates: int = 0  # updates of Q alone before mu's first (a warm-started mu)
     stochastic_brake: bool = False  # the reference author's TORCS variant: on brake_prob of
     brake_prob: float = 0.1         # exploration steps the brake (action index 2) takes
     brake_noise: Tuple[float, float, float] = (0.2, 1.0, 0.10)  # this (mu, theta, sigma)
@@ -221,11 +222,12 @@ class DDPG:
         mu = self.actor(s)  # eq. 4: s from the buffer (s ~ p^beta), with no importance weights
         # Autograd gives -mean grad_theta mu(s) grad_a Q(s, a)|a=mu(s), Q just updated by eq. 6:
         actor_loss = -self.critic(s, mu).mean()  # eq. 3
-        self.actor_optim.zero_grad()
-        # Pitfall: a plain backward() would also add this loss's gradient into the critic's
-        # .grad; inputs= computes the actor's alone and leaves the critic's as eq. 6 left it.
-        actor_loss.backward(inputs=list(self.actor.parameters()))
-        self.actor_optim.step()  # eq. 7: descending -Q climbs Q
+        if self.updates >= self.config.critic_warmup_updates:  # an untrained Q would steer mu
+            self.actor_optim.zero_grad()                        # anywhere: let it learn first
+            # Pitfall: a plain backward() would also add this loss's gradient into the critic's
+            # .grad; inputs= computes the actor's alone and leaves the critic's as eq. 6 left it.
+            actor_loss.backward(inputs=list(self.actor.parameters()))
+            self.actor_optim.step()  # eq. 7: descending -Q climbs Q
         with torch.no_grad():  # p_targ.lerp_(p, tau) = tau p + (1 - tau) p_targ, in place
             for theta_targ, theta in zip(self.actor_target.parameters(), self.actor.parameters()):
                 theta_targ.lerp_(theta, tau)  # eq. 8: theta' = tau theta + (1 - tau) theta'
