@@ -398,8 +398,8 @@ def parse_args(argv):
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:
             p.error(message)
-    if a.get("traffic"):
-        a["mode"] = "compete"
+    if a.get("traffic"):        # its selection drives are races, 3 laps' worth: less often
+        a.update(mode="compete", eval_every=10)
     if "episodes" in a:
         a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes
     if "ddpg" in a:
