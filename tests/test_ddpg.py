@@ -687,3 +687,16 @@ def test_a_file_that_is_not_a_torch_save_says_so(tmp_path):
     with pytest.raises(ValueError, match=r"notes.pt: cannot load it as a 'ddpg-actor-v2' file: "
                                          r"not tensors torch.save wrote$"):
         DDPG.load_actor(text)
+
+
+def test_critic_warmup_updates_train_q_alone_first():
+    agent = tiny_agent(critic_warmup_updates=3)
+    actor_before = flat(agent.actor).clone()
+    for k in range(3):                                 # Q learns, mu and mu' stay as they were
+        critic_before = flat(agent.critic).clone()
+        agent.update(random_batch(agent, seed=k))
+        assert torch.equal(flat(agent.actor), actor_before)
+        assert torch.equal(flat(agent.actor_target), actor_before)
+        assert not torch.equal(flat(agent.critic), critic_before)
+    agent.update(random_batch(agent, seed=9))          # the 4th update moves mu too
+    assert not torch.equal(flat(agent.actor), actor_before)

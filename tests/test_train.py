@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 import train
 from ddpg import DDPG
@@ -358,3 +359,19 @@ def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(ti
     assert json.loads((out / "config.json").read_text())["traffic"]
     with pytest.raises(SystemExit, match="29 observations; --traffic needs one that sees"):
         train.main(["--eval", str(tiny / "actor_best.pt"), "--traffic", "--run-dir", str(out)])
+
+
+def test_init_actor_starts_a_wider_actor_as_the_saved_one(tiny, tmp_path):
+    saved = DDPG.load_actor(tiny / "actor_best.pt")
+    cfg = train.TrainConfig(traffic=True, mode="compete")
+    env = train.make_env(cfg, Track.aalborg(), "compete", 10, 1)
+    wide = DDPG(65, env.action_space, hidden1=32, hidden2=64)
+    train.start_actor_from(wide, tiny / "actor_best.pt")
+    rng = np.random.default_rng(0)
+    for _ in range(5):                 # whatever the 36 sectors read, it acts as the saved one
+        obs = rng.uniform(-1, 1, 65).astype(np.float32)
+        np.testing.assert_allclose(wide.act(obs), saved.act(obs[:29]), atol=1e-6)
+        np.testing.assert_allclose(wide.actor_target(torch.from_numpy(obs)[None])[0].numpy(),
+                                   saved.act(obs[:29]), atol=1e-6)
+    with pytest.raises(SystemExit, match="--init-actor.*29 observations and 32 units cannot"):
+        train.start_actor_from(DDPG(65, env.action_space), tiny / "actor_best.pt")
