@@ -97,6 +97,7 @@ def test_contact_cost_is_off_by_default_and_charges_the_steps_damage():
     assert reward_terms(30.0, 0.0, 0.0, damage=50.0)["contact"] == 0.0
     assert reward(30.0, 0.0, 0.0, damage=50.0) == 30.0                    # eta 0 by default
     assert reward(30.0, 0.0, 0.0, eta=0.1) == 30.0                        # no damage, no cost
+    assert reward_terms(30.0, 0.0, 0.0, eta=0.1)["contact"] == 0.0
     t = reward_terms(30.0, 0.0, 0.0, damage=50.0, eta=0.1)
     assert t["contact"] == pytest.approx(-5.0)
     assert reward(30.0, 0.0, 0.0, 0.0, 50.0, eta=0.1) == pytest.approx(25.0)
