@@ -767,7 +767,10 @@ SKILL_NAMES = tuple(skill.name for skill in SKILLS)
 # is 1.94 m wide). The racing line is solved on points LINE_DS m apart, in LINE_ITERATIONS.
 LANE_SHARES = (-1.0, -0.5, 0.0, 0.5, 1.0)
 N_LANES = len(LANE_SHARES)
-LANE_EDGE_M = 1.4
+LANE_EDGE_M = 1.4            # a car's half width (0.97 m) and 0.43 m to spare
+# Along gentle bends many lines bend about as little, and the iterations, from the axis, stop
+# short of the exact minimum there: with 20000 the line moves by up to 3 m on Aalborg's long
+# right-hander, and the pro's lap by 0.05 s (82.75 s).
 LINE_DS, LINE_ITERATIONS = 2.0, 3000
 PROFILE_DS = 1.0             # m, resolution of the speed profiles
 PROFILE_AHEAD_M = 5.0        # m: a bin's corner speed is for the tightest curve this far on
@@ -776,8 +779,9 @@ PURSUIT_M, PURSUIT_S = 5.0, 0.45    # pure pursuit of the lane's point this far 
 # so is a faster car behind that would be there within MIRROR_S; cars within LOOK_M + LOOK_S x
 # speed ahead count in the choice of lane. A driver keeps FOLLOW_M bumper to bumper behind a
 # car, STOP_M behind a stopped one (room to pull out round it), passes CLEAR_M from cars' sides.
-# Each lane between a driver's and its preferred lane costs LANE_COST metres of free road (the
-# lanes' spacing varies: lanes part at the racing line's apexes); its own is worth STAY_M.
+# Each lane between a driver's and its preferred lane costs LANE_COST metres of free road
+# (lanes, not metres: they close up on the apex side of the racing line and spread on the
+# other); its own lane is worth STAY_M.
 SIDE_M, MIRROR_S, LOOK_M, LOOK_S = CAR_LENGTH + 2.0, 2.0, 30.0, 2.0
 FOLLOW_M, STOP_M, CLEAR_M, LANE_COST, STAY_M = 3.0, 6.0, 0.8, 6.0, 3.0
 THROTTLE_GAIN = 0.7          # throttle per m/s below the target speed
@@ -806,14 +810,14 @@ def racing_line(track):
     """(s, offsets): the minimum-curvature line every LINE_DS m, within LANE_EDGE_M of the
     edges: of the points P_i = c_i + d_i n_i (centre c, left normal n), the d that minimise the
     squared second differences sum |P_i-1 - 2 P_i + P_i+1|^2 (about the curvature squared,
-    summed), by projected gradient with Nesterov's momentum (FISTA). Its step is 1 / 32: the
-    second difference's largest eigenvalue is 4, so the gradient changes at most 2 x 4^2 per
-    metre moved."""
+    summed), by LINE_ITERATIONS of projected gradient with Nesterov's momentum (FISTA) from the
+    axis. Its step is 1 / 32: the second difference's largest eigenvalue is 4, so the gradient
+    changes at most 2 x 4^2 per metre moved."""
     n = int(math.ceil(track.length / LINE_DS))
     s = np.arange(n) * (track.length / n)
     x, y, heading = track.point_at(s)
     nx, ny = -np.sin(heading), np.cos(heading)
-    half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
+    half = lane_half_span(track)
 
     def bend(v):                                   # the second difference round the loop
         return np.roll(v, 1) - 2.0 * v + np.roll(v, -1)
@@ -826,7 +830,14 @@ def racing_line(track):
         momentum_next = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * momentum * momentum))
         ahead = d_next + (momentum - 1.0) / momentum_next * (d_next - d)
         d, momentum = d_next, momentum_next
+    for array in (s, d):
+        array.flags.writeable = False
     return s, d
+
+
+def lane_half_span(track):
+    """How far the outer lanes (and the racing line at most) keep from the axis (m)."""
+    return max(0.5 * track.width - LANE_EDGE_M, 0.0)
 
 
 @functools.lru_cache(maxsize=4)
@@ -839,8 +850,9 @@ def speed_profiles(track):
     grip mu (g + D v^2) = v^2 |kappa| (D: downforce), at most full_lock_speed and the top
     speed. A backward pass, twice round, lowers each bin to what braking can reach over the
     lane's length to the next: brake mu (g + D v^2) of the grip the ellipse leaves beside the
-    cornering, and no more than turn_keeping_brake (the drivers' own cap)."""
-    half = max(0.5 * track.width - LANE_EDGE_M, 0.0)
+    cornering, and no more than turn_keeping_brake for the tightest curve (the drivers cap
+    their brake for the lane's curvature where they are)."""
+    half = lane_half_span(track)
     s_line, line = racing_line(track)
     share = np.array(LANE_SHARES)[:, None]
     x, y, _ = track.point_at(s_line, (1.0 - np.abs(share)) * line + share * half)
@@ -919,7 +931,7 @@ class ScriptedDrivers:
         self.held_s = np.zeros(len(self.skills))     # time held up behind a stopped car
 
     def _bins(self, s):
-        return np.floor(np.asarray(s) / PROFILE_DS).astype(int) % self.lanes.shape[1]
+        return np.floor(np.mod(s, self.track.length) / PROFILE_DS).astype(int)
 
     def _lanes_at(self, s):
         """The lanes' offsets (lanes, len(s)) at arc lengths s."""
