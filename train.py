@@ -73,10 +73,12 @@ class TrainConfig:
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
                                "{contact_cost})")
     init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
-                           "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt)")
+                           "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt; "
+                           "with --ddpg critic_warmup_updates=N, README deviation 15)")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
-    eval_every: int = 2             # episodes between the drives that choose actor_best.pt,
+    eval_every: int = 2             # episodes between the drives that choose actor_best.pt
+                                    # (--traffic: 10, its drives simulate 10 cars),
     select_starts: tuple = (1 / 6, 1 / 2, 5 / 6)  # from these points (fractions of a lap)
     eval_laps: int = 2              # the final evaluation: alone from the line at rest,
     race_laps: int = 3              # then the race (the paper reports its first 1-2 laps)
@@ -267,14 +269,16 @@ def start_actor_from(agent, path):
     """Agent's actor mu and its target mu' set to a saved actor's weights; the inputs that actor
     did not have (the 36 opponents sectors after its 29) weighted 0, so it drives as it did."""
     saved = checked(DDPG.load_actor, path, "--init-actor")
-    weights = saved.actor.state_dict()
+    weights, wanted = saved.actor.state_dict(), agent.actor.state_dict()
     first = weights["net.0.weight"]
-    if saved.obs_dim > agent.obs_dim or first.shape[0] != agent.config.hidden1:
-        raise SystemExit(f"--init-actor {path}: an actor of {saved.obs_dim} observations and "
-                         f"{first.shape[0]} units cannot start one of {agent.obs_dim} and "
-                         f"{agent.config.hidden1}")
     weights["net.0.weight"] = torch.cat(
-        (first, first.new_zeros(first.shape[0], agent.obs_dim - saved.obs_dim)), dim=1)
+        (first, first.new_zeros(first.shape[0], max(agent.obs_dim - saved.obs_dim, 0))), dim=1)
+    def shapes(state):
+        return [tuple(w.shape) for w in state.values()]
+    if shapes(weights) != shapes(wanted):
+        raise SystemExit(f"--init-actor {path}: its actor ({saved.obs_dim} observations, layers "
+                         f"{shapes(saved.actor.state_dict())}) cannot start one of "
+                         f"{agent.obs_dim} observations, layers {shapes(wanted)}")
     for mu in (agent.actor, agent.actor_target):
         mu.load_state_dict(weights)
 
@@ -388,6 +392,9 @@ def parse_args(argv):
             (a.get("mode", "train") not in ("train", "compete"), "--mode: train or compete"),
             (a.get("traffic") and a.get("mode", "compete") != "compete",
              "--traffic trains and races in compete mode"),
+            (a.get("traffic") and a.get("fixed_start"), "--traffic starts its episodes at "
+             "random points, places and fields: no --fixed-start"),
+            ("contact_cost" in a and not a.get("traffic"), "--contact-cost needs --traffic"),
             (a.get("contact_cost", 0) < 0,
              f"--contact-cost must be at least 0, got {a.get('contact_cost')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
@@ -398,7 +405,7 @@ def parse_args(argv):
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:
             p.error(message)
-    if a.get("traffic"):        # its selection drives are races, 3 laps' worth: less often
+    if a.get("traffic"):        # its selection drives simulate 10 cars: less often
         a.update(mode="compete", eval_every=10)
     if "episodes" in a:
         a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes

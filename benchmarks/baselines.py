@@ -41,7 +41,7 @@ from ddpg import DDPG  # noqa: E402
 
 STEPS, EVAL_EVERY, LAPPED_IN_A_ROW = 20_000, 1_000, 5
 LEARNERS = ("ddpg", "td3", "sac")
-# Section 2: one change to our DDPG's defaults each (train.TrainConfig fields, DDPGConfig's in ddpg)
+# --ablations: one change to our DDPG's defaults each (TrainConfig fields; DDPGConfig's in "ddpg")
 ABLATIONS = {"tau 0.005": {"ddpg": {"tau": 0.005}},
              "batch 256": {"ddpg": {"batch_size": 256}},
              "Gaussian noise": {"ddpg": {"noise": "gaussian"}},
@@ -56,13 +56,15 @@ def folder_name(learner):
 
 
 def read_run(run_dir):
-    """(state, evaluation rows) of a run folder; ({}, []) before its first evaluation."""
+    """(state, evaluation rows) of a run folder; ({}, []) before its first evaluation. Rows past
+    the state's steps (written before a crash could write the state) are dropped."""
     if not (run_dir / "state.json").is_file():
         return {}, []
+    state = json.loads((run_dir / "state.json").read_text())
     with open(run_dir / "evals.csv", newline="") as f:
         rows = [{k: v if k == "end_reason" else int(v) if k in ("env_steps", "laps")
                  else float(v) if v else None for k, v in row.items()} for row in csv.DictReader(f)]
-    return json.loads((run_dir / "state.json").read_text()), rows
+    return state, [r for r in rows if r["env_steps"] <= state["env_steps"]]
 
 
 def config(learner, seed):
@@ -89,7 +91,7 @@ class TrainStarts(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
 
-def make_env(cfg, laps, max_steps):
+def make_env(cfg, max_steps, laps):
     return gym.make("TorcsAalborg-v0", control_dt=cfg.control_dt, max_laps=laps,
                     max_steps=max_steps, reward_kwargs={"kappa": cfg.steer_cost})
 
@@ -110,28 +112,29 @@ class Evaluator:
     def __init__(self, run_dir, cfg, ablation, state, rows, steps):
         self.run_dir, self.cfg, self.ablation, self.steps = run_dir, cfg, ablation, steps
         self.state, self.rows = state, rows
-        self.env = make_env(cfg, cfg.eval_laps, cfg.eval_max_steps).unwrapped
-        self.eval_s = 0.0
+        self.env = make_env(cfg, cfg.eval_max_steps, cfg.eval_laps).unwrapped
+        self.overhead_s = 0.0                # the drives' and checkpoints' time, not training
 
     def next_at(self):
         """The step count after which the next episode end evaluates."""
-        return (int(self.rows[-1]["env_steps"]) // EVAL_EVERY + 1) * EVAL_EVERY if self.rows \
-            else EVAL_EVERY
+        last = self.rows[-1]["env_steps"] if self.rows else 0
+        return (last // EVAL_EVERY + 1) * EVAL_EVERY
 
     def evaluate(self, agent, env_steps, episode, save_checkpoint, t0):
         t = time.perf_counter()
+        train_s = round(t - t0 - self.overhead_s, 1)
         m, _ = train.run_episode(self.env, agent, train.episode_seed(self.cfg.seed, -1))
-        self.eval_s += time.perf_counter() - t
-        self.rows.append({"env_steps": env_steps, "laps": m["laps"],
-                          "train_s": round(time.perf_counter() - t0 - self.eval_s, 1),
+        self.rows.append({"env_steps": env_steps, "laps": m["laps"], "train_s": train_s,
                           "best_lap_s": m["best_lap_s"], "distance_m": round(m["distance_m"], 1),
                           "end_reason": m["end_reason"]})
         lapped = [r["laps"] >= 1 for r in self.rows[-LAPPED_IN_A_ROW:]]
-        done = env_steps >= self.steps or (self.ablation and len(lapped) == LAPPED_IN_A_ROW
-                                      and all(lapped))
+        done = env_steps >= self.steps
+        if self.ablation and len(lapped) == LAPPED_IN_A_ROW and all(lapped):
+            done = True
         save_checkpoint()
-        self.state.update(episode=episode, env_steps=env_steps, done=done,
-                          train_s=self.rows[-1]["train_s"])
+        self.overhead_s += time.perf_counter() - t
+        self.state.update(episode=episode, env_steps=env_steps, done=done, train_s=train_s,
+                          steps=self.steps)
         train.save(self.run_dir / "evals.csv", self.rows, COLUMNS)
         train.save(self.run_dir / "state.json", self.state)
         lap = f"{m['best_lap_s']:.1f}" if m["best_lap_s"] else "-"
@@ -143,7 +146,7 @@ class Evaluator:
 # -------- Our DDPG, as train.py trains it -------------------------------------------------------
 def run_ours(run_dir, cfg, ablation, steps):
     state, rows = read_run(run_dir)
-    env = make_env(cfg, cfg.max_episode_laps, cfg.max_episode_steps).unwrapped
+    env = make_env(cfg, cfg.max_episode_steps, cfg.max_episode_laps).unwrapped
     if state:
         agent = train.checked(DDPG.load, run_dir / "checkpoint.pt", "resume")
     else:
@@ -171,7 +174,7 @@ def run_sb3(run_dir, cfg, learner, steps):
     from stable_baselines3.common.noise import NormalActionNoise
     algo = {"td3": TD3, "sac": SAC}[learner]
     state, rows = read_run(run_dir)
-    env = TrainStarts(make_env(cfg, cfg.max_episode_laps, cfg.max_episode_steps), cfg,
+    env = TrainStarts(make_env(cfg, cfg.max_episode_steps, cfg.max_episode_laps), cfg,
                       state.get("episode", 0))
     if state:
         model = algo.load(run_dir / "model.zip", env=env, device="cpu")
@@ -230,9 +233,9 @@ def table(runs):
         s = summary(rows, 1.1 * best)
         when = [f"{x[0]} ({x[1] / 60:.1f})" if x else "never"
                 for x in (s["first lap"], s["first within 1.1x best"])]
-        out.append(f"| {learner} | {seed} | {when[0]} | {when[1]} | "
-                   f"{s['best lap s'] or '-'} | {'yes' if s['laps at the end'] else 'no'} | "
-                   f"{s['steps']} |")
+        best_lap = f"{s['best lap s']:.1f}" if s["best lap s"] else "-"
+        out.append(f"| {learner} | {seed} | {when[0]} | {when[1]} | {best_lap} | "
+                   f"{'yes' if s['laps at the end'] else 'no'} | {s['steps']} |")
     return "\n".join(out) + "\n"
 
 
@@ -276,8 +279,12 @@ def main(argv=None):
         for seed in seeds:                              # seed by seed: partial sets compare
             for name in names if not a.report else ():
                 run_dir = a.runs_dir / f"{folder_name(name)}-s{seed}"
-                if read_run(run_dir)[0].get("done"):
+                state = read_run(run_dir)[0]
+                if state.get("done"):
                     continue
+                if state and state.get("steps", a.steps) != a.steps:
+                    raise SystemExit(f"{run_dir}: a run of --steps {state['steps']}; resume it "
+                                     f"with that, or delete the folder")
                 run_dir.mkdir(parents=True, exist_ok=True)
                 print(f"{run_dir.name}: training", flush=True)
                 cfg = config(name, seed)

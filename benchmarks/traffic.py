@@ -14,6 +14,7 @@ results/traffic.png; --gif writes the second actor's first race as results/traff
 Tables in results/traffic.md. Races already run (RUNS/traffic-races/...) are read again.
 """
 import argparse
+import hashlib
 import json
 import statistics
 import sys
@@ -31,9 +32,17 @@ from train_seeds import RACE_SEEDS, markdown, quietly  # noqa: E402
 FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
 
 
+def label(actor):
+    """The actor file's path, from the project's folder if it lies in it."""
+    return str(actor.resolve().relative_to(ROOT)) if actor.resolve().is_relative_to(ROOT) \
+        else str(actor)
+
+
 def races(actor, field, n, runs_dir):
-    """The n races' summaries of ``actor`` against ``field`` (and its folders)."""
-    out = runs_dir / f"{Path(actor).stem}-{field.replace(' ', '-')}"
+    """The n races' summaries of ``actor`` against ``field`` (and its folders), kept under the
+    file's content hash: another file of the same name, or a retrained one, races again."""
+    digest = hashlib.sha256(actor.read_bytes()).hexdigest()[:12]
+    out = runs_dir / f"{actor.stem}-{digest}-{field.replace(' ', '-')}"
     folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
     if not all((d / "summary.json").is_file() for d in folders):
         quietly(["--eval", str(actor), "--mode", "compete", "--seed", str(RACE_SEEDS),
@@ -45,12 +54,12 @@ def row(actor, field, summaries):
     r = [s["race"] for s in summaries]
     finished = [x["end_reason"] == "max_laps" for x in r]
     collisions = [x["collisions"] for x in r]
-    return {"actor": Path(actor).name, "field": field,
+    return {"actor": label(actor), "field": field,
             "collisions": collisions, "median": statistics.median(collisions),
             "finished": f"{sum(finished)}/{len(r)}",
             "final P": [x["final_position"] for x in r],
             "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{len(r)}",
-            "best lap alone s": summaries[0]["alone"]["best_lap_s"]}
+            "best lap alone s": round(summaries[0]["alone"]["best_lap_s"] or 0.0, 1) or "-"}
 
 
 def figure(rows, path):
@@ -62,7 +71,7 @@ def figure(rows, path):
             ax_row[0].bar(x + (k - 0.5) * 0.4, r["collisions"], 0.4, color=colour, label=r["actor"])
             ax_row[1].bar(x + (k - 0.5) * 0.4, r["final P"], 0.4, color=colour, label=r["actor"])
         ax_row[0].set(ylabel=f"{field_rows[0]['field']}\ncollisions in the race")
-        ax_row[1].set(ylabel="final place (1 = won)", ylim=(10.5, 0.5))
+        ax_row[1].set(ylabel="final place (1 = won)", ylim=(len(train.PAPER_FIELD) + 1.5, 0.5))
     for ax in axes[1]:
         ax.set(xlabel=f"race grid (seed {RACE_SEEDS} + k)", xticks=x)
     axes[0][0].legend()
@@ -94,7 +103,7 @@ def main(argv=None):
     text = markdown(rows)
     train.save(ROOT / "results" / "traffic.md",
                "# The paper-faithful and the traffic actor on the same grids\n\n" + text)
-    figure([r for r in rows if r["actor"] in (a.actors[0].name, a.actors[1].name)],
+    figure([r for r in rows if r["actor"] in (label(a.actors[0]), label(a.actors[1]))],
            ROOT / "results" / "traffic.png")
     if a.gif:
         run = plot.read_run(first_race)

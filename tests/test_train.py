@@ -296,8 +296,10 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--opponents", "pro,pro,pro,champion"], "--opponents: 4 to 39"),
                           (["--start-kmh", "400"], "--start-kmh must be in [0, 300]"),
                           (["--steer-cost", "-0.1"], "--steer-cost must be at least 0"),
-                          (["--contact-cost", "-1"], "--contact-cost must be at least 0"),
+                          (["--traffic", "--contact-cost", "-1"], "--contact-cost must be at least 0"),
                           (["--traffic", "--mode", "train"], "--traffic trains and races in"),
+                          (["--traffic", "--fixed-start"], "no --fixed-start"),
+                          (["--contact-cost", "0.2"], "--contact-cost needs --traffic"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -373,5 +375,6 @@ def test_init_actor_starts_a_wider_actor_as_the_saved_one(tiny, tmp_path):
         np.testing.assert_allclose(wide.act(obs), saved.act(obs[:29]), atol=1e-6)
         np.testing.assert_allclose(wide.actor_target(torch.from_numpy(obs)[None])[0].numpy(),
                                    saved.act(obs[:29]), atol=1e-6)
-    with pytest.raises(SystemExit, match="--init-actor.*29 observations and 32 units cannot"):
+    with pytest.raises(SystemExit, match=r"--init-actor.*\(29 observations, layers .*\(32, 29\)"
+                                         r".*cannot start one of 65 observations"):
         train.start_actor_from(DDPG(65, env.action_space), tiny / "actor_best.pt")
