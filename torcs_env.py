@@ -994,8 +994,8 @@ class ScriptedDrivers:
         brake = np.minimum(brake, turn_keeping_brake(v_me, kappa_lane, accel))
         # and turning no tighter than its share of the grip ellipse leaves beside that braking
         weight = G + DOWNFORCE_PER_MASS * v_me ** 2
-        along = np.minimum(brake * BRAKE_DECEL / (GRIP_ALONG * weight), 1.0)
-        kappa_grip = (self.grip * GRIP_ACROSS * weight * np.sqrt(1.0 - along ** 2)
+        brake_share = np.minimum(brake * BRAKE_DECEL / (GRIP_ALONG * weight), 1.0)
+        kappa_grip = (self.grip * GRIP_ACROSS * weight * np.sqrt(1.0 - brake_share ** 2)
                       / np.maximum(v_me, CREEP_MS) ** 2)
         kappa = np.clip(2.0 * left / (fwd * fwd + left * left), -kappa_grip, kappa_grip)
         # steering through the front tyres' limit (inverted) and the understeer
