@@ -66,7 +66,7 @@ class TrainConfig:
     # at speed slide real TORCS's car where ours holds its line (README, "Against real TORCS").
     steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
                              "0: eq. 10 alone, the paper's)")
-    # Beyond the paper (README, "Racing in traffic"): each episode among 9 scripted cars of
+    # Beyond the paper (README, deviation 15): each episode among 9 scripted cars of
     # random skills, from a random grid place at a random point (a rolling start), seeing them
     # (the observation's 36 opponents sectors), with a cost of contact; chosen on races.
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
