@@ -800,6 +800,12 @@ CORNER_AT_FULL_LOCK = ((_R + _B) * np.sin(_Q) + _A * (np.cos(_Q) - 1.0),
                        (_R + _B) * (1.0 - np.cos(_Q)) + _A * np.sin(_Q))
 
 
+def room_behind(along, v_lead):
+    """Bumper-to-bumper road (m) to where a driver keeps behind a car ``along`` m ahead (CG to
+    CG) moving at v_lead: FOLLOW_M behind a moving car, STOP_M behind a stopped one."""
+    return along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
+
+
 def default_field(n):
     """Skill names of n opponents spread over the levels, fastest first."""
     return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
@@ -954,7 +960,7 @@ class ScriptedDrivers:
         own = (np.abs(offset - d_me[:, None]) < reach) & slow
         along = np.where((in_path[rows, lane] | own) & (ahead > 0.0), ahead, np.inf)  # (D, N)
         v_lead = np.maximum(v_along, 0.0)
-        gap = along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
+        gap = room_behind(along, v_lead)
         b, react = self.decel[:, None], self.reaction[:, None]
         b_lead = GRIP_ALONG * (G + DOWNFORCE_PER_MASS * v_lead ** 2)
         v_safe = -b * react + np.sqrt((b * react) ** 2 + 2.0 * b * np.maximum(gap, 0.0)
@@ -1017,8 +1023,7 @@ class ScriptedDrivers:
         slower = (ahead > 0.0) & (v_along < v_me[:, None] + 1.0)                  # (D, N)
         moving = (v_me >= CREEP_MS)[:, None, None]
         blocking = ((np.abs(offset - lanes) < reach) | (in_path & moving)) & slower[:, None, :]
-        room = along - CAR_LENGTH - np.where(v_along < CREEP_MS, STOP_M, FOLLOW_M)  # to where
-        free = np.minimum(np.where(blocking, room, np.inf).min(axis=2),      # we'd stop behind
+        free = np.minimum(np.where(blocking, room_behind(along, v_along), np.inf).min(axis=2),
                           (LOOK_M + LOOK_S * v_me)[:, None])
         # alongside: in the band the move to the lane sweeps, and not in our own band, unless
         # overlapping ours along the track on the lane's side
