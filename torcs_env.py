@@ -952,8 +952,9 @@ class ScriptedDrivers:
         ahead[rows, rows + 1] = np.nan                                           # not oneself
         look = PURSUIT_M + PURSUIT_S * np.abs(v_me)
         reach = half_across + 0.5 * CAR_WIDTH + CLEAR_M       # side to side, with the margin
-        lane, in_path = self._choose_lane(s, v_me, offset, v_along, ahead, look, reach)
-        lane_d = self._lanes_at(s_me)[lane, rows]
+        here = self._lanes_at(s_me).T                                 # (D, lanes) where we are
+        lane, in_path = self._choose_lane(s, here, v_me, offset, v_along, ahead, look, reach)
+        lane_d = here[rows, lane]
         # 2. Gipps's speed behind each car ahead in the path, or in its own band if much slower
         # (a lane change planned must not run it into a stopped car); the lowest binds: the lead
         slow = v_along < np.maximum(0.5 * v_me, CREEP_MS)[:, None]
@@ -1011,10 +1012,10 @@ class ScriptedDrivers:
         steer = np.where(escape, side * (turned < ESCAPE_TURN), steer / STEER_LOCK)
         return np.clip(steer, -1.0, 1.0), accel, brake
 
-    def _choose_lane(self, s, v_me, offset, v_along, ahead, look, reach):
+    def _choose_lane(self, s, here, v_me, offset, v_along, ahead, look, reach):
         """Each driver's lane (1. above), and in_path (drivers, lanes, cars): whether a car lies
         in the path from the driver's offset to each lane (each lane where that car is)."""
-        d_me, here = offset[1:], self._lanes_at(s[1:]).T                # (D, lanes) where we are
+        d_me = offset[1:]
         along, lanes, d_now = ahead[:, None, :], self._lanes_at(s), d_me[:, None, None]
         # its offset on reaching each car, heading for each lane: it moves over within about a
         # pursuit distance (+ 4 m) of bumper-to-bumper road
