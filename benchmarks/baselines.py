@@ -47,6 +47,7 @@ ABLATIONS = {"tau 0.005": {"ddpg": {"tau": 0.005}},
              "Gaussian noise": {"ddpg": {"noise": "gaussian"}},
              "1 update a step": {"updates_per_step": 1},
              "line start": {"fixed_start": True}}
+NEW_RUN = {"episode": 0, "env_steps": 0, "train_s": 0.0, "done": False}    # its state.json
 COLUMNS = ["env_steps", "train_s", "laps", "best_lap_s", "distance_m", "end_reason"]
 
 
@@ -107,7 +108,7 @@ class Greedy:
 
 
 class Evaluator:
-    """The greedy drives, a run's rows and its checkpoint; done() says when to stop."""
+    """The greedy drives, a run's rows and its checkpoint; evaluate() says when to stop."""
 
     def __init__(self, run_dir, cfg, ablation, state, rows, steps):
         self.run_dir, self.cfg, self.ablation, self.steps = run_dir, cfg, ablation, steps
@@ -152,7 +153,7 @@ def run_ours(run_dir, cfg, ablation, steps):
     else:
         agent = DDPG(env.observation_space.shape[0], env.action_space, seed=cfg.seed,
                      device="cpu", **cfg.ddpg)
-        state = {"episode": 0, "env_steps": 0, "train_s": 0.0, "done": False}
+        state = dict(NEW_RUN)
     ev = Evaluator(run_dir, cfg, ablation, state, rows, steps)
     t0 = time.perf_counter() - state["train_s"]
     episode, done_steps = state["episode"], state["env_steps"]
@@ -185,7 +186,7 @@ def run_sb3(run_dir, cfg, learner, steps):
         # (nothing is ever dropped), but its checkpoint would write all of it
         model = algo("MlpPolicy", env, action_noise=noise, buffer_size=steps, seed=cfg.seed,
                      device="cpu", verbose=0)
-        state = {"episode": 0, "env_steps": 0, "train_s": 0.0, "done": False}
+        state = dict(NEW_RUN)
     ev = Evaluator(run_dir, cfg, False, state, rows, steps)
     t0 = time.perf_counter() - state["train_s"]
 
