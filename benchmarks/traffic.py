@@ -11,7 +11,7 @@ evaluation also drives the actor alone from the line first (2 laps). Per actor a
 collisions per race (median), races finished (3 laps, not off the track or backwards), places,
 leading after at most 2 laps; alone, the best lap. The first two actors are drawn per race in
 results/traffic.png; --gif writes the second actor's first race as results/traffic_race.gif.
-Tables in results/traffic.md. Races already run (RUNS/traffic-races/...) are read again.
+Tables in results/traffic.md; the races' folders in RUNS/traffic-races/.
 """
 import argparse
 import hashlib
@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 import plot  # noqa: E402
 import train  # noqa: E402
 from torcs_env import default_field  # noqa: E402
-from train_seeds import RACE_SEEDS, markdown, quietly  # noqa: E402
+from train_seeds import RACE_SEEDS, markdown, race_grids  # noqa: E402
 
 FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
 
@@ -39,15 +39,11 @@ def label(actor):
 
 
 def races(actor, field, n, runs_dir):
-    """The n races' summaries of ``actor`` against ``field`` (and its folders), kept under the
-    file's content hash: another file of the same name, or a retrained one, races again."""
+    """The n evaluations of ``actor`` against ``field`` (and their folders), in a folder named
+    by the file's content hash, so that files of the same name never share one."""
     digest = hashlib.sha256(actor.read_bytes()).hexdigest()[:12]
     out = runs_dir / f"{actor.stem}-{digest}-{field.replace(' ', '-')}"
-    folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
-    if not all((d / "summary.json").is_file() for d in folders):
-        quietly(["--eval", str(actor), "--mode", "compete", "--seed", str(RACE_SEEDS),
-                 "--eval-episodes", str(n), "--opponents", FIELDS[field], "--run-dir", str(out)])
-    return [json.loads((d / "summary.json").read_text()) for d in folders], folders
+    return race_grids(actor, n, out, FIELDS[field])
 
 
 def row(actor, field, summaries):

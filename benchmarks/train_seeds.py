@@ -100,15 +100,21 @@ def claims_row(seed, run_dir):
             f"{c['overtakes_after_corner']} / {c['overtakes_elsewhere']}"}
 
 
-def races_row(seed, run_dir, n, opponents=None):
-    """n races of the seed's best actor from 5th, on grids seeded RACE_SEEDS.. (never trained),
-    against train.py's field or ``opponents`` (as train.py --opponents)."""
-    out = run_dir.parent / (f"races-{run_dir.name}" + (f"-{opponents}" if opponents else ""))
+def race_grids(actor, n, out, opponents=None):
+    """(summaries, folders) of n evaluations of ``actor`` in out (train.py --eval: alone, then a
+    race from 5th), on grids seeded RACE_SEEDS.. (never trained), against train.py's field or
+    ``opponents`` (as train.py --opponents)."""
     field = ["--opponents", opponents] if opponents else []
-    quietly(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete", "--seed",
-             str(RACE_SEEDS), "--eval-episodes", str(n), "--run-dir", str(out), *field])
+    quietly(["--eval", str(actor), "--mode", "compete", "--seed", str(RACE_SEEDS),
+             "--eval-episodes", str(n), "--run-dir", str(out), *field])
     folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
-    r = [json.loads((d / "summary.json").read_text())["race"] for d in folders]
+    return [json.loads((d / "summary.json").read_text()) for d in folders], folders
+
+
+def races_row(seed, run_dir, n, opponents=None):
+    """n races of the seed's best actor from 5th (race_grids)."""
+    out = run_dir.parent / (f"races-{run_dir.name}" + (f"-{opponents}" if opponents else ""))
+    r = [x["race"] for x in race_grids(run_dir / "actor_best.pt", n, out, opponents)[0]]
     finals = [x["final_position"] for x in r]
     return {"seed": seed, "final P": finals, "median": statistics.median(finals),
             "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{n}",
