@@ -14,11 +14,13 @@ documented defaults, TD3 with N(0, 0.1) action noise. SB3 is a benchmark depende
 
 Greedy evaluation: at the first episode end after every 1,000 environment steps, and at the
 last step, the policy drives 2 laps from the start line at rest (at most 2500 steps). Each run
-is one folder, RUNS/<learner>-s<seed>/: evals.csv (one row per evaluation, with the training's
-wall-clock seconds, evaluations excluded) and state.json, written after each evaluation with a
-checkpoint (ours: DDPG.save, buffer included; SB3: model.zip and replay.pkl). A finished run is
-skipped, an unfinished one resumes from its last evaluation: ours exactly, SB3's with its model
-and buffer but fresh random streams. One training runs at a time, on one thread.
+is one folder, results/baselines/<learner>-s<seed>/: evals.csv (one row per evaluation, with the
+training's wall-clock seconds, evaluations excluded) and state.json, written after each
+evaluation with a checkpoint (ours: DDPG.save, buffer included; SB3: model.zip and replay.pkl).
+A finished run is skipped, an unfinished one resumes from its last evaluation: ours exactly,
+SB3's with its model and buffer but fresh random streams. git keeps the logs, not the
+checkpoints (.gitignore): an unfinished run whose checkpoint is gone starts again. One training
+runs at a time, on one thread.
 An ablation stops once its greedy policy has lapped in 5 evaluations in a row, or at 20,000.
 """
 import argparse
@@ -49,6 +51,7 @@ ABLATIONS = {"tau 0.005": {"ddpg": {"tau": 0.005}},
              "line start": {"fixed_start": True}}
 NEW_RUN = {"episode": 0, "env_steps": 0, "train_s": 0.0, "done": False}    # its state.json
 COLUMNS = ["env_steps", "train_s", "laps", "best_lap_s", "distance_m", "end_reason"]
+CHECKPOINT = {"td3": ("model.zip", "replay.pkl"), "sac": ("model.zip", "replay.pkl")}
 
 
 # -------- Runs' files ---------------------------------------------------------------------------
@@ -212,14 +215,15 @@ def run_sb3(run_dir, cfg, learner, steps):
 # -------- The figures of a finished set of runs -------------------------------------------------
 def summary(rows, target):
     """Steps and training seconds to the first greedy lap, and to the first within target s;
-    the best lap; whether the last evaluation lapped."""
+    the best lap; how many evaluations lapped; whether the last did."""
     def first(ok):
         row = next((r for r in rows if ok(r)), None)
         return (int(row["env_steps"]), row["train_s"]) if row else None
     laps = [r["best_lap_s"] for r in rows if r["laps"] >= 1]
     return {"first lap": first(lambda r: r["laps"] >= 1),
             "first within 1.1x best": first(lambda r: r["laps"] >= 1 and r["best_lap_s"] <= target),
-            "best lap s": min(laps, default=None), "laps at the end": rows[-1]["laps"] >= 1,
+            "best lap s": min(laps, default=None), "lapped": f"{len(laps)}/{len(rows)}",
+            "laps at the end": rows[-1]["laps"] >= 1,
             "steps": int(rows[-1]["env_steps"])}
 
 
@@ -229,13 +233,14 @@ def table(runs):
                default=float("inf"))
     out = [f"(best lap of any run: {best:.1f} s; target {1.1 * best:.1f} s)\n",
            "| learner | seed | first greedy lap: steps (min) | first within 1.1x best: steps "
-           "(min) | best lap s | laps at the end | steps run |", "|---|---|---|---|---|---|---|"]
+           "(min) | best lap s | evaluations lapped | laps at the end | steps run |",
+           "|---|---|---|---|---|---|---|---|"]
     for (learner, seed), rows in runs.items():
         s = summary(rows, 1.1 * best)
         when = [f"{x[0]} ({x[1] / 60:.1f})" if x else "never"
                 for x in (s["first lap"], s["first within 1.1x best"])]
         best_lap = f"{s['best lap s']:.1f}" if s["best lap s"] else "-"
-        out.append(f"| {learner} | {seed} | {when[0]} | {when[1]} | {best_lap} | "
+        out.append(f"| {learner} | {seed} | {when[0]} | {when[1]} | {best_lap} | {s['lapped']} | "
                    f"{'yes' if s['laps at the end'] else 'no'} | {s['steps']} |")
     return "\n".join(out) + "\n"
 
@@ -265,7 +270,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", help="default: 0 1 2 (--ablations: 0 1)")
     p.add_argument("--only", nargs="+", help="these learners or ablations only")
     p.add_argument("--report", action="store_true", help="tabulate finished runs; train nothing")
-    p.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "baselines")
+    p.add_argument("--runs-dir", type=Path, default=ROOT / "results" / "baselines")
     p.add_argument("--steps", type=int, default=STEPS, help="per run (default %(default)s)")
     a = p.parse_args(argv)
     names = ["ddpg", *ABLATIONS] if a.ablations else list(LEARNERS)
@@ -283,6 +288,11 @@ def main(argv=None):
                 state = read_run(run_dir)[0]
                 if state.get("done"):
                     continue
+                if state and not all((run_dir / f).is_file()
+                                     for f in CHECKPOINT.get(name, ("checkpoint.pt",))):
+                    print(f"{run_dir.name}: its checkpoint is gone; training it from the start")
+                    (run_dir / "state.json").unlink()
+                    state = {}
                 if state and state.get("steps", a.steps) != a.steps:
                     raise SystemExit(f"{run_dir}: a run of --steps {state['steps']}; resume it "
                                      f"with that, or delete the folder")
