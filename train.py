@@ -70,6 +70,10 @@ class TrainConfig:
     # random skills, from a random grid place at a random point (a rolling start), seeing them
     # (the observation's 36 opponents sectors), with a cost of contact; chosen on races.
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
+    # Alone episodes keep the driving in the replay buffer: from scratch, every episode in
+    # traffic taught a crawl, not a lap (README, deviation 15).
+    traffic_share: float = flag(0.5, "with --traffic: the share of training episodes among "
+                                "the cars, the rest alone (default {traffic_share})")
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
                                "{contact_cost})")
     init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
@@ -97,7 +101,8 @@ class TrainConfig:
 
 EPISODE_COLUMNS = ["episode", "steps", "total_reward", "mean_step_reward", "mean_speed_kmh",
                    "distance_m", "var_dist_from_center_m2", "laps", "best_lap_s", "end_reason",
-                   "env_steps", "wall_s", "epsilon", "critic_loss", "actor_loss", "q_mean"]
+                   "env_steps", "wall_s", "epsilon", "critic_loss", "actor_loss", "q_mean",
+                   "mode", "collisions"]
 EVAL_COLUMNS = ["episode", "env_steps", "start_m", "laps", "distance_m", "time_s", "best_lap_s",
                 "mean_speed_kmh", "end_reason", "new_best"]
 BUDGETS = ("episodes", "min_steps", "total_steps", "max_episode_steps", "eval_max_steps")
@@ -145,14 +150,14 @@ def episode_seed(seed, episode):
 
 def training_start(cfg, track, episode):
     """Training episode k's reset seed and options: the random start (see TrainConfig); in
-    traffic also our grid place and the field's skills."""
+    traffic also our grid place and the field's skills, which an episode driven alone lacks."""
     seed = episode_seed(cfg.seed, episode)
     rng = np.random.default_rng(seed)
     u = rng.uniform(size=2)
     if cfg.fixed_start or (cfg.mode != "train" and not cfg.traffic):
         return seed, None
     start = {"start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
-    if cfg.traffic:
+    if cfg.traffic and rng.uniform() < cfg.traffic_share:
         n = len(cfg.opponents)
         start.update(start_position=int(rng.integers(1, n + 2)),
                      opponent_skills=tuple(rng.choice(SKILL_NAMES, n).tolist()))
@@ -189,7 +194,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
             "var_dist_from_center_m2": np.var(rec["trackPos"] * env.track.width / 2),
             "laps": info["lap"], "best_lap_s": min(info["lap_times"], default=None),
             "lap_times_s": info["lap_times"], "end_reason": info.get("end_reason", "step_budget"),
-            "collisions": info.get("collisions", 0),
+            "collisions": info.get("collisions", 0), "mode": env.mode,
             **{k: np.mean([m[k] for m in losses]) if losses else np.nan
                for k in ("critic_loss", "actor_loss", "q_mean") if updates_per_step}}, rec
 
@@ -307,6 +312,8 @@ def progress_line(cfg, rows):
 
 def train(cfg, run_dir, track, resume=False):
     env = make_env(cfg, track, cfg.mode, cfg.max_episode_steps, cfg.max_episode_laps)
+    alone = make_env(cfg, track, "train", cfg.max_episode_steps, cfg.max_episode_laps) \
+        if cfg.traffic else env
     if resume:
         agent = checked(DDPG.load, run_dir / "checkpoint.pt", "--resume")
         state = json.loads((run_dir / "trainer_state.json").read_text())
@@ -331,7 +338,8 @@ def train(cfg, run_dir, track, resume=False):
         while not run_done(cfg, state["episode"], state["env_steps"]) and not stop:
             ep = state["episode"] + 1
             seed, start = training_start(cfg, track, ep)
-            row, _ = run_episode(env, agent, seed, start, cfg.updates_per_step,
+            driven = alone if cfg.traffic and "opponent_skills" not in start else env
+            row, _ = run_episode(driven, agent, seed, start, cfg.updates_per_step,
                                  min(cfg.max_episode_steps, cfg.total_steps - state["env_steps"]))
             state.update(episode=ep, env_steps=state["env_steps"] + row["steps"],
                          wall_s=time.perf_counter() - t0)
@@ -395,6 +403,9 @@ def parse_args(argv):
             (a.get("traffic") and a.get("fixed_start"), "--traffic starts its episodes at "
              "random points, places and fields: no --fixed-start"),
             ("contact_cost" in a and not a.get("traffic"), "--contact-cost needs --traffic"),
+            ("traffic_share" in a and not a.get("traffic"), "--traffic-share needs --traffic"),
+            (not 0 < a.get("traffic_share", 1) <= 1,
+             f"--traffic-share must be in (0, 1], got {a.get('traffic_share')}"),
             (a.get("contact_cost", 0) < 0,
              f"--contact-cost must be at least 0, got {a.get('contact_cost')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "

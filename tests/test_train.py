@@ -300,6 +300,8 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--traffic", "--mode", "train"], "--traffic trains and races in"),
                           (["--traffic", "--fixed-start"], "no --fixed-start"),
                           (["--contact-cost", "0.2"], "--contact-cost needs --traffic"),
+                          (["--traffic-share", "0.5"], "--traffic-share needs --traffic"),
+                          (["--traffic", "--traffic-share", "0"], "--traffic-share must be in"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -341,19 +343,28 @@ def test_eval_races_n_grids(tiny, tmp_path):
 
 
 def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(tiny, tmp_path):
-    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1")
+    # seed 5: its first episode among the cars, its second alone
+    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1", "--seed", "5")
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["traffic"] and cfg["mode"] == "compete" and cfg["contact_cost"] == 0.1
     actor = DDPG.load_actor(run_dir / "actor_best.pt")
     assert actor.obs_dim == 65
     race = np.load(run_dir / "eval_race.npz")
     assert len(race["opponent_skills"]) == 9
-    # the training episodes: random places, fields and points, every start seeded by the run
+    # the training episodes: random points, and for about half of them random places and
+    # fields (the rest alone), every start seeded by the run
     starts = [train.training_start(train.TrainConfig(**cfg), Track.aalborg(), k)[1]
-              for k in range(1, 200)]
-    assert {s["start_position"] for s in starts} == set(range(1, 11))
-    assert len({s["opponent_skills"] for s in starts}) == len(starts)
+              for k in range(1, 201)]
     assert max(s["start_s"] for s in starts) > 0.9 * Track.aalborg().length
+    among = [s for s in starts if "opponent_skills" in s]
+    assert 80 <= len(among) <= 120 and all(len(s) == 2 for s in starts if s not in among)
+    assert {s["start_position"] for s in among} == set(range(1, 11))
+    assert len({s["opponent_skills"] for s in among}) == len(among)
+    every = train.TrainConfig(**{**cfg, "traffic_share": 1.0})
+    assert all("opponent_skills" in train.training_start(every, Track.aalborg(), k)[1]
+               for k in range(1, 50))
+    # and each was driven where its start says: among the cars, or alone (training mode)
+    assert [r["mode"] for r in rows_of(run_dir / "episodes.csv")] == ["compete", "train"]
     # its file says what it sees: it races seeing cars without --traffic; the paper's cannot
     out = tmp_path / "eval"
     train.main(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete",
