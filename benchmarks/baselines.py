@@ -256,7 +256,8 @@ def figure(runs, path):
         laps = [r["best_lap_s"] if r["laps"] >= 1 else np.nan for r in rows]
         label = learner if seed == min(s for k, s in runs if k == learner) else None
         ax_lap.plot(steps, laps, "o-", ms=3, color=colours[learner], label=label)
-        ax_dist.plot(steps, [r["distance_m"] for r in rows], "-", color=colours[learner])
+        ax_dist.plot(steps, [r["distance_m"] for r in rows], "-", lw=1, alpha=0.8,
+                     color=colours[learner])
     ax_lap.set(xlabel="environment steps", ylabel="greedy lap (s), where it lapped")
     ax_dist.set(xlabel="environment steps", ylabel="greedy distance (m) of 2 laps")
     ax_lap.legend()
