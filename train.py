@@ -66,12 +66,12 @@ class TrainConfig:
     # at speed slide real TORCS's car where ours holds its line (README, "Against real TORCS").
     steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
                              "0: eq. 10 alone, the paper's)")
-    # Beyond the paper (README, deviation 15): each episode among 9 scripted cars of
-    # random skills, from a random grid place at a random point (a rolling start), seeing them
-    # (the observation's 36 opponents sectors), with a cost of contact; chosen on races.
+    # Beyond the paper (README, deviation 15): episodes among 9 scripted cars of random
+    # skills, from a random grid place at a random point (a rolling start), seeing them (the
+    # observation's 36 opponents sectors), with a cost of contact; chosen on races.
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
-    # Alone episodes keep the driving in the replay buffer: from scratch, every episode in
-    # traffic taught a crawl, not a lap (README, deviation 15).
+    # Alone episodes keep plain driving in the replay buffer while traffic is still too hard
+    # to lap in (README, deviation 15).
     traffic_share: float = flag(0.5, "with --traffic: the share of training episodes among "
                                 "the cars, the rest alone (default {traffic_share})")
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
