@@ -21,7 +21,8 @@ A finished run is skipped, an unfinished one resumes from its last evaluation: o
 SB3's with its model and buffer but fresh random streams. git keeps the logs, not the
 checkpoints (.gitignore): an unfinished run whose checkpoint is gone starts again. One training
 runs at a time, on one thread.
-An ablation stops once its greedy policy has lapped in 5 evaluations in a row, or at 20,000.
+An ablation stops once its greedy policy has lapped in 5 evaluations in a row, or at 20,000;
+the ablations' table compares it with section 1's ddpg runs cut where that rule stops them.
 """
 import argparse
 import csv
@@ -55,6 +56,17 @@ CHECKPOINT = {"td3": ("model.zip", "replay.pkl"), "sac": ("model.zip", "replay.p
 
 
 # -------- Runs' files ---------------------------------------------------------------------------
+def lapped_in_a_row(rows):
+    """The ablations' stopping rule: the last LAPPED_IN_A_ROW evaluations all lapped."""
+    return len(rows) >= LAPPED_IN_A_ROW and all(r["laps"] >= 1 for r in rows[-LAPPED_IN_A_ROW:])
+
+
+def cut_as_ablation(rows):
+    """A full-length run's rows up to where the ablations' rule would have stopped it."""
+    end = next((i for i in range(len(rows)) if lapped_in_a_row(rows[:i + 1])), len(rows) - 1)
+    return rows[:end + 1]
+
+
 def folder_name(learner):
     return learner.replace(" ", "-").replace(".", "")
 
@@ -131,10 +143,7 @@ class Evaluator:
         self.rows.append({"env_steps": env_steps, "laps": m["laps"], "train_s": train_s,
                           "best_lap_s": m["best_lap_s"], "distance_m": round(m["distance_m"], 1),
                           "end_reason": m["end_reason"]})
-        lapped = [r["laps"] >= 1 for r in self.rows[-LAPPED_IN_A_ROW:]]
-        done = env_steps >= self.steps
-        if self.ablation and len(lapped) == LAPPED_IN_A_ROW and all(lapped):
-            done = True
+        done = env_steps >= self.steps or (self.ablation and lapped_in_a_row(self.rows))
         save_checkpoint()
         self.overhead_s += time.perf_counter() - t
         self.state.update(episode=episode, env_steps=env_steps, done=done, train_s=train_s,
@@ -309,12 +318,16 @@ def main(argv=None):
     runs = {(n, s): read_run(a.runs_dir / f"{folder_name(n)}-s{s}")[1]
             for s in seeds for n in names}
     runs = {k: rows for k, rows in runs.items() if rows}
+    if a.ablations:         # section 1's ddpg runs all 20,000 steps: compare it as an ablation
+        runs = {(n, s): cut_as_ablation(rows) if n == "ddpg" else rows
+                for (n, s), rows in runs.items()}
     if not runs:
         raise SystemExit(f"no evaluated runs in {a.runs_dir}")
     out = a.runs_dir / ("ablations" if a.ablations else "baselines")
-    text = table(dict(sorted(runs.items())))
+    runs = dict(sorted(runs.items(), key=lambda kv: (kv[0][0] != "ddpg", kv[0])))  # ours first
+    text = table(runs)
     train.save(out.with_suffix(".md"), text)
-    figure(dict(sorted(runs.items())), out.with_suffix(".png"))
+    figure(runs, out.with_suffix(".png"))
     print(text + f"\n({out}.md, {out}.png)")
 
 
