@@ -701,6 +701,21 @@ def opponents_sensor(x, y, yaw, xs, ys):
     return out
 
 
+# Each sector's angle nearest our axis and farthest from it (rad), as a car read there could be
+_NEAR = np.radians([max(lo, -lo - 10, 0) for lo in range(-180, 180, 10)])
+_FAR = _NEAR + np.radians(10.0)
+PATH_HALF_M = CAR_WIDTH + 0.5       # a car centred this near our axis would touch ours passing
+
+
+def gap_ahead(sensor):
+    """Bumper-to-bumper distance (m) to the nearest car in our path, from SCR's opponents
+    sensor (reward.py's headway cost): a car read within PATH_HALF_M of our axis and more
+    than half a car ahead of our centre, wherever in its sector it is; inf if none."""
+    in_path = ((sensor < OPPONENT_NONE) & (sensor * np.sin(_NEAR) < PATH_HALF_M)
+               & (sensor * np.cos(_FAR) > 0.5 * CAR_LENGTH))
+    return max(float(sensor[in_path].min()) - CAR_LENGTH, 0.0) if in_path.any() else math.inf
+
+
 def car_corners(x, y, yaw):
     """(..., 4, 2) corners, in order round the car, of the car rectangles centred at (x, y)."""
     c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
@@ -1116,7 +1131,8 @@ def collide(cars, pairs, touching, damage):
 
 
 # ---- The environment (§3.3, §4.2) ---------------------------------------------------------------
-END_REASONS = ("off_track", "backwards", "no_progress", "max_laps", "max_steps")  # 3 terminate
+END_REASONS = ("off_track", "backwards", "no_progress", "collision", "max_laps",
+               "max_steps")                                             # the first 4 terminate
 
 
 def _require(ok, name, wanted, value):
@@ -1162,14 +1178,16 @@ class TorcsEnv(gym.Env):
 
     ## Reward
     The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin; kappa, a
-    cost of steering at speed, and eta, of contact, 0 by default) with Vx = speedX in m/s, the
-    action's steer and the step's damage, its terms in ``info["reward_terms"]``;
+    cost of steering at speed, eta, of contact, and zeta, of closing in, 0 by default) with Vx =
+    speedX in m/s, the action's steer, the step's damage and ``gap_ahead`` of the opponents
+    sensor, its terms in ``info["reward_terms"]``;
     ``damage_penalty`` (compete mode)
     gives the reference's -1 instead on a step where our damage rose.
 
     ## Episode end
     terminated: ``off_track`` (|trackPos| > 1), ``backwards`` (cos(angle) < 0), ``no_progress``
-    (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``).
+    (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``),
+    ``collision`` (compete mode with ``end_on_contact``: our first contact with a car).
     truncated: ``max_laps``, ``max_steps`` (60000, the paper's). ``info["end_reason"]`` says.
 
     ## Starting state
@@ -1196,6 +1214,7 @@ class TorcsEnv(gym.Env):
     | opponent_skills | 2 pro, 2 semi-pro, 2 amateur, 2 rookie, 1 novice | their skill levels (``SKILL_NAMES``) |
     | opponents_see | False | rangefinders stop at other cars too (SCR's do not) |
     | damage_penalty | False | the reference's reward -1 when our damage rose |
+    | end_on_contact | False | our first contact with a car ends the episode (terminated) |
     | grid_jitter_m | 0.2 | opponents' grid places jittered by up to this along and across |
 
     ``reset(seed)`` shuffles the skills over the opponents' places on TORCS's grid (in
@@ -1214,11 +1233,13 @@ class TorcsEnv(gym.Env):
                  render_mode=None, render_view="track", render_size=600,
                  observe_opponents=False, n_opponents=None, start_position=None,
                  opponent_skills=None,
-                 opponents_see=None, damage_penalty=None, grid_jitter_m=None):
+                 opponents_see=None, damage_penalty=None, grid_jitter_m=None,
+                 end_on_contact=None):
         _require(mode in ("train", "compete"), "mode", "'train' or 'compete'", mode)
         race = dict(n_opponents=n_opponents, start_position=start_position,
                     opponent_skills=opponent_skills, opponents_see=opponents_see,
-                    damage_penalty=damage_penalty, grid_jitter_m=grid_jitter_m)
+                    damage_penalty=damage_penalty, grid_jitter_m=grid_jitter_m,
+                    end_on_contact=end_on_contact)
         given = [name for name, v in race.items() if v is not None]
         if mode == "train" and given:
             raise ValueError(f"{', '.join(given)}: compete-mode options, but mode='train'")
@@ -1263,6 +1284,7 @@ class TorcsEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.n_opponents, self.opponent_skills = 0, ()
         self.opponents_see, self.damage_penalty = bool(opponents_see), bool(damage_penalty)
+        self.end_on_contact = bool(end_on_contact)
         if mode == "train":
             return
         n = 9 if n_opponents is None else n_opponents
@@ -1448,7 +1470,7 @@ class TorcsEnv(gym.Env):
             "pose": (float(x), float(y), float(_wrap(yaw))),
             "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
                                               self._damage[0] - self._damage_seen,
-                                              **self.reward_kwargs),
+                                              gap_ahead(sensor), **self.reward_kwargs),
             "grip_use": grip_use,
         }
         if self.n_opponents:
@@ -1477,12 +1499,13 @@ class TorcsEnv(gym.Env):
                 "backwards": math.cos(info["angle"]) < 0.0,
                 "no_progress": (self._steps >= self._window
                                 and info["distRaced"] - window_ago < self._min_progress_m),
+                "collision": self.end_on_contact and info.get("collisions", 0) > 0,
                 "max_laps": self.max_laps is not None and info["lap"] >= self.max_laps,
                 "max_steps": self._steps >= self.max_steps}
         reason = next((name for name, ended in ends.items() if ended), None)
         if reason is not None:
             info["end_reason"] = reason
-        terminated = reason in END_REASONS[:3]
+        terminated = reason in END_REASONS[:4]
         return terminated, reason is not None and not terminated
 
 

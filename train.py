@@ -36,6 +36,7 @@ RUNS = Path("runs")
 # §4.2's field. The paper's car "easily" overtook its 9 TORCS robots and led after one or two
 # laps, so they were slower than it: the three slowest skill levels stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
+TRAFFIC_MIN_STEPS = 60_000      # --traffic's step floor: about half an hour (README, dev. 15)
 
 # -------- §4.1 Configuration ---------------------------------------------------------------------
 def flag(default, help, low=None):
@@ -53,7 +54,7 @@ class TrainConfig:
                          "and on until {min_steps} steps; an explicit N runs N episodes)", 1)
     # 200 short early episodes hold too little experience to learn a lap: hence a step floor.
     min_steps: int = flag(20_000, "on past --episodes until this many steps (default: "
-                          "{min_steps} without --episodes, 0 with it)", 0)
+                          f"{{min_steps}}, --traffic {TRAFFIC_MIN_STEPS}; 0 with --episodes)", 0)
     total_steps: int = flag(60_000, "the run's step budget (default {total_steps})", 1)
     # Bounds on an episode, where §4.2 allows 60000 iterations (hours at 0.2 s a step).
     max_episode_steps: int = flag(2_500, "default {max_episode_steps}, and one lap", 1)
@@ -74,8 +75,14 @@ class TrainConfig:
     # to lap in (README, deviation 15).
     traffic_share: float = flag(0.5, "with --traffic: the share of training episodes among "
                                 "the cars, the rest alone (default {traffic_share})")
+    # Races start at rest on the grid, where a rolling start at a random speed rarely is.
+    standing_share: float = 0.5     # with --traffic: the share of traffic episodes from rest
+    # Leaving the track ends an episode, and DDPG learns to stay on it: so does contact.
+    contact_ends: bool = True       # with --traffic: our first contact ends a training episode
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
                                "{contact_cost})")
+    headway_cost: float = flag(1.0, "with --traffic: zeta of reward.py's cost of closing in on "
+                               "the car ahead (default {headway_cost})")
     init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
                            "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt; "
                            "with --ddpg critic_warmup_updates=N, README deviation 15)")
@@ -137,9 +144,11 @@ def checked(load, path, flag_name):
 def load_track(spec, source="--track"):
     return Track.aalborg() if spec == "aalborg" else checked(Track.from_torcs_xml, spec, source)
 
-def make_env(cfg, track, mode, max_steps, max_laps):
-    race = {"n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents)}
-    costs = {"kappa": cfg.steer_cost, "eta": cfg.contact_cost if cfg.traffic else 0.0}
+def make_env(cfg, track, mode, max_steps, max_laps, training=False):
+    race = {"n_opponents": len(cfg.opponents), "opponent_skills": tuple(cfg.opponents),
+            "end_on_contact": cfg.traffic and cfg.contact_ends and training}
+    costs = {"kappa": cfg.steer_cost, "eta": cfg.contact_cost * cfg.traffic,
+             "zeta": cfg.headway_cost * cfg.traffic}
     return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
                     max_laps=max_laps, reward_kwargs=costs, observe_opponents=cfg.traffic,
                     **(race if mode == "compete" else {}))
@@ -161,6 +170,8 @@ def training_start(cfg, track, episode):
         n = len(cfg.opponents)
         start.update(start_position=int(rng.integers(1, n + 2)),
                      opponent_skills=tuple(rng.choice(SKILL_NAMES, n).tolist()))
+        if rng.uniform() < cfg.standing_share:
+            start["start_speed_kmh"] = 0.0
     return seed, start
 
 # -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
@@ -311,7 +322,7 @@ def progress_line(cfg, rows):
             f"{hms[0]} elapsed, ~{hms[1]} left")
 
 def train(cfg, run_dir, track, resume=False):
-    env = make_env(cfg, track, cfg.mode, cfg.max_episode_steps, cfg.max_episode_laps)
+    env = make_env(cfg, track, cfg.mode, cfg.max_episode_steps, cfg.max_episode_laps, True)
     alone = make_env(cfg, track, "train", cfg.max_episode_steps, cfg.max_episode_laps) \
         if cfg.traffic else env
     if resume:
@@ -403,11 +414,14 @@ def parse_args(argv):
             (a.get("traffic") and a.get("fixed_start"), "--traffic starts its episodes at "
              "random points, places and fields: no --fixed-start"),
             ("contact_cost" in a and not a.get("traffic"), "--contact-cost needs --traffic"),
+            ("headway_cost" in a and not a.get("traffic"), "--headway-cost needs --traffic"),
             ("traffic_share" in a and not a.get("traffic"), "--traffic-share needs --traffic"),
             (not 0 < a.get("traffic_share", 1) <= 1,
              f"--traffic-share must be in (0, 1], got {a.get('traffic_share')}"),
             (a.get("contact_cost", 0) < 0,
              f"--contact-cost must be at least 0, got {a.get('contact_cost')}"),
+            (a.get("headway_cost", 0) < 0,
+             f"--headway-cost must be at least 0, got {a.get('headway_cost')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
              f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
             (a.get("steer_cost", 0) < 0,
@@ -420,6 +434,8 @@ def parse_args(argv):
         a.update(mode="compete", eval_every=10)
     if "episodes" in a:
         a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes
+    if a.get("traffic"):        # driving among cars takes longer to learn than driving alone
+        a.setdefault("min_steps", TRAFFIC_MIN_STEPS)
     if "ddpg" in a:
         try:
             pairs = dict(kv.split("=", 1) for kv in a["ddpg"])

@@ -232,6 +232,60 @@ def test_the_contact_cost_charges_the_steps_damage_in_the_reward():
     assert rise > 0 and terms["contact"] < 0
 
 
+def test_gap_ahead_is_the_bumper_gap_to_the_nearest_car_in_our_path():
+    yaw = 0.7                                  # heading; cars placed in our frame, then rotated
+    def gap(*cars):
+        along, left = np.array(cars, float).reshape(-1, 2).T
+        xs = along * math.cos(yaw) - left * math.sin(yaw)
+        ys = along * math.sin(yaw) + left * math.cos(yaw)
+        return E.gap_ahead(E.opponents_sensor(0.0, 0.0, yaw, xs, ys))
+    assert gap() == math.inf
+    assert gap((20.0, 0.0)) == pytest.approx(20.0 - E.CAR_LENGTH)       # dead ahead
+    assert gap((20.0, -1.0)) == pytest.approx(math.hypot(20, 1) - E.CAR_LENGTH)   # right
+    assert gap((20.0, 2.0)) == pytest.approx(math.hypot(20, 2) - E.CAR_LENGTH)    # left
+    assert gap((30.0, 6.0)) == math.inf        # a lane over: passing it touches nothing
+    # in the 10-20 degree sector: in our path if, at 10 degrees, within 1.94 + 0.5 m of our axis
+    assert math.hypot(13, 3) * math.sin(math.radians(10)) < 2.44 < math.hypot(14.5, 3.9) * 0.1737
+    assert gap((13.0, 3.0)) < math.inf and gap((14.5, 3.9)) == math.inf
+    assert gap((-10.0, 0.0)) == math.inf       # behind
+    assert gap((0.5, 2.2)) == math.inf         # alongside, not ahead
+    assert gap((40.0, 0.0), (12.0, 1.0)) == pytest.approx(math.hypot(12, 1) - E.CAR_LENGTH)
+    assert gap((3.0, 0.0)) == 0.0              # overlapping: no negative gap
+
+
+def test_the_headway_cost_charges_closing_in_on_the_car_ahead():
+    env = compete(reward_kwargs={"zeta": 1.0})
+    env.reset(seed=0)
+    hold_still(env)
+    place(env, 0, 40.0, 0.0, speed=20.0)
+    place(env, 1, 70.0, 0.0)                    # a stopped car 30 m ahead
+    costs = []
+    for _ in range(5):
+        _, r, _, _, info = env.step([0.0, 1.0, 0.0])
+        ahead = math.hypot(*np.subtract(info["opponent_poses"][0, :2], info["pose"][:2]))
+        vx = info["speedX"] / 3.6
+        costs.append(-info["reward_terms"]["headway"])
+        assert costs[-1] == pytest.approx(max(0.0, vx - (ahead - E.CAR_LENGTH) / 0.5), abs=1e-6)
+        assert r == pytest.approx(sum(info["reward_terms"].values()))
+    assert costs[0] < costs[-1] and costs[-1] > 0
+
+
+def test_end_on_contact_terminates_at_our_first_collision_only():
+    ends = []
+    for end_on_contact in (False, True):
+        env = compete(end_on_contact=end_on_contact)
+        env.reset(seed=0)
+        hold_still(env)
+        place(env, 0, 40.0, 0.0, speed=15.0)
+        place(env, 1, 52.0, 0.0)                # a stopped car 12 m ahead: we hit it
+        for _ in range(20):
+            _, _, terminated, truncated, info = env.step([0.0, 1.0, 0.0])
+            if info["collisions"] or terminated or truncated:
+                break
+        ends.append((info["collisions"] > 0, terminated, info.get("end_reason")))
+    assert ends == [(True, False, None), (True, True, "collision")]
+
+
 # --- contact ---------------------------------------------------------------------------------------
 
 def test_contact_pushes_apart_damages_both_and_counts_one_collision():

@@ -102,3 +102,16 @@ def test_contact_cost_is_off_by_default_and_charges_the_steps_damage():
     assert t["contact"] == pytest.approx(-5.0)
     assert reward(30.0, 0.0, 0.0, 0.0, 50.0, eta=0.1) == pytest.approx(25.0)
     assert reward(30.0, 0.0, 0.0, damage=100.0, eta=0.1) == pytest.approx(20.0)   # twice the hit
+
+
+def test_headway_cost_charges_the_speed_that_would_close_the_gap_too_soon():
+    # Not the paper's: -zeta max(0, Vx - gap / 0.5 s), gap (m) to the car in our path
+    assert reward(30.0, 0.0, 0.0, gap=5.0) == 30.0                        # zeta 0 by default
+    assert reward_terms(30.0, 0.0, 0.0, gap=5.0)["headway"] == 0.0
+    assert reward(30.0, 0.0, 0.0, zeta=1.0) == 30.0                       # nobody ahead
+    assert reward_terms(30.0, 0.0, 0.0, gap=5.0, zeta=1.0)["headway"] == pytest.approx(-20.0)
+    assert reward_terms(30.0, 0.0, 0.0, gap=5.0, zeta=0.5)["headway"] == pytest.approx(-10.0)
+    assert reward_terms(30.0, 0.0, 0.0, gap=0.0, zeta=1.0)["headway"] == pytest.approx(-30.0)
+    assert reward_terms(30.0, 0.0, 0.0, gap=15.0, zeta=1.0)["headway"] == 0.0   # 0.5 s away
+    assert reward_terms(0.0, 0.0, 0.0, gap=1.0, zeta=1.0)["headway"] == 0.0     # at rest
+    assert reward(30.0, 0.0, 0.0, 0.0, 0.0, 10.0, zeta=1.0) == pytest.approx(30.0 - 10.0)

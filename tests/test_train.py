@@ -155,6 +155,8 @@ def test_default_run_keeps_its_step_floor(tmp_path):
     assert train.TrainConfig().min_steps == 20_000 and train.TrainConfig().episodes == 200
     assert train.parse_args(["--episodes", "2"])["min_steps"] == 0
     assert train.parse_args(["--episodes", "2", "--min-steps", "9"])["min_steps"] == 9
+    assert train.parse_args(["--traffic"])["min_steps"] == train.TRAFFIC_MIN_STEPS
+    assert train.parse_args(["--traffic", "--episodes", "2"])["min_steps"] == 0
     cfg = train.TrainConfig()
     assert not train.run_done(cfg, 200, 19_999) and train.run_done(cfg, 200, 20_000)
     assert not train.run_done(cfg, 199, 59_999) and train.run_done(cfg, 3, 60_000)
@@ -300,6 +302,8 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--traffic", "--mode", "train"], "--traffic trains and races in"),
                           (["--traffic", "--fixed-start"], "no --fixed-start"),
                           (["--contact-cost", "0.2"], "--contact-cost needs --traffic"),
+                          (["--headway-cost", "1"], "--headway-cost needs --traffic"),
+                          (["--traffic", "--headway-cost", "-1"], "--headway-cost must be at"),
                           (["--traffic-share", "0.5"], "--traffic-share needs --traffic"),
                           (["--traffic", "--traffic-share", "0"], "--traffic-share must be in"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
@@ -344,9 +348,15 @@ def test_eval_races_n_grids(tiny, tmp_path):
 
 def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(tiny, tmp_path):
     # seed 5: its first episode among the cars, its second alone
-    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1", "--seed", "5")
+    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1", "--seed", "5",
+                       "--headway-cost", "0.5")
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["traffic"] and cfg["mode"] == "compete" and cfg["contact_cost"] == 0.1
+    env = train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "compete", 10, 1)
+    assert env.reward_kwargs == {"kappa": cfg["steer_cost"], "eta": 0.1, "zeta": 0.5}
+    assert not env.end_on_contact        # the races and selection drives go on after contact
+    assert train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "compete", 10, 1,
+                          training=True).end_on_contact
     actor = DDPG.load_actor(run_dir / "actor_best.pt")
     assert actor.obs_dim == 65
     race = np.load(run_dir / "eval_race.npz")
@@ -358,6 +368,9 @@ def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(ti
     assert max(s["start_s"] for s in starts) > 0.9 * Track.aalborg().length
     among = [s for s in starts if "opponent_skills" in s]
     assert 80 <= len(among) <= 120 and all(len(s) == 2 for s in starts if s not in among)
+    standing = [s for s in among if s["start_speed_kmh"] == 0.0]    # as races start
+    assert 0.35 * len(among) <= len(standing) <= 0.65 * len(among)
+    assert all(s["start_speed_kmh"] > 0.0 for s in starts if s not in among)
     assert {s["start_position"] for s in among} == set(range(1, 11))
     assert len({s["opponent_skills"] for s in among}) == len(among)
     every = train.TrainConfig(**{**cfg, "traffic_share": 1.0})
