@@ -40,7 +40,7 @@ TRAFFIC_MIN_STEPS = 60_000      # --traffic's step floor: about half an hour (RE
 
 # -------- §4.1 Configuration ---------------------------------------------------------------------
 def flag(default, help, low=None):
-    """A field that is also a flag, --its-name; help shows defaults as {name}; low: least int."""
+    """A field that is also a flag, --its-name; help shows defaults as {name}; low: least value."""
     return field(default=default, metadata={"help": help, "low": low})
 
 @dataclass
@@ -66,7 +66,7 @@ class TrainConfig:
     # Beyond the paper (reward.py): eq. 10 charges nothing for a correction, and quick reversals
     # at speed slide real TORCS's car where ours holds its line (README, "Against real TORCS").
     steer_cost: float = flag(0.2, "kappa of reward.py's -kappa Vx |steer| (default {steer_cost}; "
-                             "0: eq. 10 alone, the paper's)")
+                             "0: eq. 10 alone, the paper's)", 0)
     # Beyond the paper (README, deviation 15): episodes among 9 scripted cars of random
     # skills, from a random grid place at a random point (a rolling start), seeing them (the
     # observation's 36 opponents sectors), with a cost of contact; chosen on races.
@@ -80,9 +80,9 @@ class TrainConfig:
     # Leaving the track ends an episode, and DDPG learns to stay on it: so does contact.
     contact_ends: bool = True       # with --traffic: our first contact ends a training episode
     contact_cost: float = flag(0.1, "with --traffic: eta of reward.py's -eta damage (default "
-                               "{contact_cost})")
+                               "{contact_cost})", 0)
     headway_cost: float = flag(1.0, "with --traffic: zeta of reward.py's cost of closing in on "
-                               "the car ahead (default {headway_cost})")
+                               "the car ahead (default {headway_cost})", 0)
     init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
                            "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt; "
                            "with --ddpg critic_warmup_updates=N, README deviation 15)")
@@ -418,14 +418,8 @@ def parse_args(argv):
             ("traffic_share" in a and not a.get("traffic"), "--traffic-share needs --traffic"),
             (not 0 < a.get("traffic_share", 1) <= 1,
              f"--traffic-share must be in (0, 1], got {a.get('traffic_share')}"),
-            (a.get("contact_cost", 0) < 0,
-             f"--contact-cost must be at least 0, got {a.get('contact_cost')}"),
-            (a.get("headway_cost", 0) < 0,
-             f"--headway-cost must be at least 0, got {a.get('headway_cost')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
              f"39 names from {', '.join(SKILL_NAMES)} (ours starts 5th), not {','.join(skills)!r}"),
-            (a.get("steer_cost", 0) < 0,
-             f"--steer-cost must be at least 0, got {a.get('steer_cost')}"),
             (not 0 <= a.get("start_kmh", 0) <= 300 or not a.get("control_dt", 1) > 0,
              "--start-kmh must be in [0, 300] and --control-dt positive")]:
         if bad:

@@ -245,7 +245,8 @@ def test_gap_ahead_is_the_bumper_gap_to_the_nearest_car_in_our_path():
     assert gap((20.0, 2.0)) == pytest.approx(math.hypot(20, 2) - E.CAR_LENGTH)    # left
     assert gap((30.0, 6.0)) == math.inf        # a lane over: passing it touches nothing
     # in the 10-20 degree sector: in our path if, at 10 degrees, within 1.94 + 0.5 m of our axis
-    assert math.hypot(13, 3) * math.sin(math.radians(10)) < 2.44 < math.hypot(14.5, 3.9) * 0.1737
+    sin10 = math.sin(math.radians(10))
+    assert math.hypot(13, 3) * sin10 < 2.44 < math.hypot(14.5, 3.9) * sin10
     assert gap((13.0, 3.0)) < math.inf and gap((14.5, 3.9)) == math.inf
     assert gap((-10.0, 0.0)) == math.inf       # behind
     assert gap((0.5, 2.2)) == math.inf         # alongside, not ahead
