@@ -180,7 +180,8 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
     beta) and updating after every step, else the greedy mu(s). Its metrics and recording."""
     obs, info = env.reset(seed=seed, options=options)
     rec = {k: [] for k in ("action", "pose", "speedX", "trackPos", "distFromStart", "lap",
-                           "racePos", "opponent_poses", "race_distances")}   # the last 2: races
+                           "racePos", "opponent_poses", "race_distances",    # the last 3: races
+                           "collisions")}
     ret, losses = 0.0, []
     while len(rec["action"]) != max_steps:
         action = agent.act(obs, explore=updates_per_step > 0)

@@ -9,7 +9,9 @@ Each actor races from 5th, 3 laps, on the grids seeded 1000.. (train.py --eval -
 fields: train.PAPER_FIELD (the slower levels) and TorcsEnv's default (every level). Each
 evaluation also drives the actor alone from the line first (2 laps). Per actor and field: our
 collisions per race (median), races finished (3 laps, not off the track or backwards), places,
-leading after at most 2 laps; alone, the best lap. The first two actors are drawn per race in
+leading after at most 2 laps; alone, the best lap; and when our collisions came (in the
+first 20 s, the start and first corners) and where the car nearest ours was then (ahead of
+it, beside it, behind it). The first two actors are drawn per race in
 results/traffic.png; --gif writes the second actor's first race as results/traffic_race.gif.
 Tables in results/traffic.md; the races' folders in RUNS/traffic-races/.
 """
@@ -26,10 +28,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import plot  # noqa: E402
 import train  # noqa: E402
-from torcs_env import default_field  # noqa: E402
+from torcs_env import CAR_LENGTH, default_field  # noqa: E402
 from train_seeds import RACE_SEEDS, markdown, race_grids  # noqa: E402
 
 FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
+CONTROL_DT = train.TrainConfig().control_dt     # s per step of the races' recordings
+EARLY_S = 20.0      # s: the start and the first corners, where the field is still bunched
 
 
 def label(actor):
@@ -46,8 +50,28 @@ def races(actor, field, n, runs_dir):
     return race_grids(actor, n, out, FIELDS[field])
 
 
-def row(actor, field, summaries):
+def collision_moments(folder, dt):
+    """Each of our collisions in a race: its time (s), and where the car nearest ours was then:
+    its centre more than half a car length ahead of ours along our heading, as far behind, or
+    beside (between), from the race's recording. (Race distances would not do: a car lapping
+    ours is a lap ahead.)"""
+    race = np.load(folder / "eval_race.npz")
+    new, moments = np.diff(race["collisions"], prepend=0), []
+    for t in np.flatnonzero(new):
+        x, y, yaw = race["pose"][t]
+        offsets = race["opponent_poses"][t, :, :2] - (x, y)
+        nearest = offsets[np.argmin(np.hypot(*offsets.T))]
+        along = nearest @ (np.cos(yaw), np.sin(yaw))
+        where = "ahead" if along > CAR_LENGTH / 2 else "behind" if along < -CAR_LENGTH / 2 \
+            else "beside"
+        moments += [((t + 1) * dt, where)] * int(new[t])
+    return moments
+
+
+def row(actor, field, summaries, folders):
     r = [s["race"] for s in summaries]
+    moments = [m for d in folders for m in collision_moments(d, CONTROL_DT)]
+    where = [w for _, w in moments]
     finished = [x["end_reason"] == "max_laps" for x in r]
     collisions = [x["collisions"] for x in r]
     return {"actor": label(actor), "field": field,
@@ -55,7 +79,11 @@ def row(actor, field, summaries):
             "finished": f"{sum(finished)}/{len(r)}",
             "final P": [x["final_position"] for x in r],
             "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{len(r)}",
-            "best lap alone s": round(summaries[0]["alone"]["best_lap_s"] or 0.0, 1) or "-"}
+            "best lap alone s": round(summaries[0]["alone"]["best_lap_s"] or 0.0, 1) or "-",
+            f"collisions in the first {EARLY_S:g} s": f"{sum(t <= EARLY_S for t, _ in moments)}"
+                                                      f"/{len(moments)}",
+            "car nearest: ahead / beside / behind": " / ".join(
+                str(where.count(k)) for k in ("ahead", "beside", "behind"))}
 
 
 def figure(rows, path):
@@ -93,7 +121,7 @@ def main(argv=None):
     for actor in a.actors:
         for field in FIELDS:
             summaries, folders = races(actor, field, a.races, a.runs_dir)
-            rows.append(row(actor, field, summaries))
+            rows.append(row(actor, field, summaries, folders))
             if actor == a.actors[1] and first_race is None:
                 first_race = folders[0]
     text = markdown(rows)

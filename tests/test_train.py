@@ -148,6 +148,10 @@ def test_tiny_run_writes_the_run_folder(tiny, aalborg):
     race = np.load(run_dir / "eval_race.npz")
     assert race["overtakes"].shape == (summary["race"]["overtakes"], 2)
     assert sorted(race["opponent_skills"]) == sorted(train.PAPER_FIELD)
+    # our collisions so far, step by step: never fewer, the race's count at the end
+    assert len(race["collisions"]) == summary["race"]["steps"]
+    assert (np.diff(race["collisions"]) >= 0).all()
+    assert race["collisions"][-1] == summary["race"]["collisions"]
 
 
 def test_default_run_keeps_its_step_floor(tmp_path):
