@@ -95,7 +95,7 @@ class TrainConfig:
     race_laps: int = 3              # then the race (the paper reports its first 1-2 laps)
     eval_max_steps: int = flag(2_500, "bound on a greedy drive (default 2500; a race: x3)", 1)
     overtake_hold_s: float = 3.0    # an overtake counts once ours has stayed ahead this long
-    checkpoint_every: int = 10      # episodes between checkpoints (also on Ctrl-C, at the end)
+    checkpoint_every: int = 10      # episodes between checkpoints (also when stopped, at the end)
     # One thread: torch's default, one per core, spins while it waits, so two runs on two
     # cores slow each other about tenfold; with one thread each, they barely notice (README).
     threads: int = flag(1, "torch intra-op threads (default 1; 0: torch's, one per core)", 0)
@@ -342,10 +342,13 @@ def train(cfg, run_dir, track, resume=False):
     print(f"run folder: {run_dir}" + f", resuming after episode {state['episode']}" * resume)
     stop, t0 = [], time.perf_counter() - state["wall_s"]
 
-    def on_ctrl_c(signum, frame):                 # the next Ctrl-C is Python's: it stops at once
-        stop.append(signal.signal(signal.SIGINT, signal.default_int_handler))
-        print("\nCtrl-C: finishing the episode, then a checkpoint (again: stop now)", flush=True)
-    old_handler = signal.signal(signal.SIGINT, on_ctrl_c)
+    def on_stop(signum, frame):          # Ctrl-C or kill (SIGTERM); the next one stops at once
+        stop.append(signum)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+        print(f"\n{name}: finishing the episode, then a checkpoint (again: stop now)", flush=True)
+    old_handlers = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         while not run_done(cfg, state["episode"], state["env_steps"]) and not stop:
             ep = state["episode"] + 1
@@ -372,7 +375,8 @@ def train(cfg, run_dir, track, resume=False):
         raise SystemExit(f"stopped; continue from the last checkpoint (if any) with: python "
                          f"train.py --resume {run_dir}")
     finally:
-        signal.signal(signal.SIGINT, old_handler)
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
     if not stop:
         best = checked(DDPG.load_actor, run_dir / "actor_best.pt", "--resume")
         try:

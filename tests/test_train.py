@@ -238,15 +238,15 @@ def test_time_left_follows_what_bounds_the_run():
 
 # ---- resume: an interrupted run continues exactly --------------------------------------------
 
-def ctrl_c_in_episode(monkeypatch, episode, times=1):
-    """Presses Ctrl-C `times` times at the start of a training episode."""
+def ctrl_c_in_episode(monkeypatch, episode, times=1, sig=signal.SIGINT):
+    """Presses Ctrl-C (or sends sig) `times` times at the start of a training episode."""
     real, count = train.run_episode, []
 
     def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=None):
         if updates_per_step:
             count.append(1)
             for _ in range(times if len(count) == episode else 0):
-                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), sig)
         return real(env, agent, seed, options, updates_per_step, max_steps)
     monkeypatch.setattr(train, "run_episode", run_episode)
 
@@ -270,6 +270,16 @@ def test_ctrl_c_then_resume_gives_the_uninterrupted_run(tmp_path, monkeypatch, c
         assert rows_of(part / f) == rows_of(straight / f), f
     assert (json.loads((part / "summary.json").read_text())
             == json.loads((straight / "summary.json").read_text()))
+
+
+def test_kill_stops_as_ctrl_c_does_after_a_checkpoint(tmp_path, monkeypatch, capsys):
+    before = signal.getsignal(signal.SIGTERM)
+    ctrl_c_in_episode(monkeypatch, episode=2, sig=signal.SIGTERM)
+    part = tiny_run(tmp_path, "killed", "--episodes", "4")
+    assert "SIGTERM: finishing the episode" in capsys.readouterr().out
+    assert len(rows_of(part / "episodes.csv")) == 2 and (part / "checkpoint.pt").is_file()
+    assert json.loads((part / "trainer_state.json").read_text())["episode"] == 2
+    assert signal.getsignal(signal.SIGTERM) == before          # the handler is given back
 
 
 def test_a_second_ctrl_c_stops_at_once(tmp_path, monkeypatch):
