@@ -32,7 +32,6 @@ from torcs_env import CAR_LENGTH, default_field  # noqa: E402
 from train_seeds import RACE_SEEDS, markdown, race_grids  # noqa: E402
 
 FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
-CONTROL_DT = train.TrainConfig().control_dt     # s per step of the races' recordings
 EARLY_S = 20.0      # s: the start and the first corners, where the field is still bunched
 
 
@@ -50,12 +49,13 @@ def races(actor, field, n, runs_dir):
     return race_grids(actor, n, out, FIELDS[field])
 
 
-def collision_moments(folder, dt):
+def collision_moments(folder):
     """Each of our collisions in a race: its time (s), and where the car nearest ours was then:
     its centre more than half a car length ahead of ours along our heading, as far behind, or
-    beside (between), from the race's recording. (Race distances would not do: a car lapping
-    ours is a lap ahead.)"""
+    beside (between), from the race's recording and config. (Race distances would not do: a
+    car lapping ours is a lap ahead.)"""
     race = np.load(folder / "eval_race.npz")
+    dt = json.loads((folder / "config.json").read_text())["control_dt"]
     new, moments = np.diff(race["collisions"], prepend=0), []
     for t in np.flatnonzero(new):
         x, y, yaw = race["pose"][t]
@@ -70,7 +70,7 @@ def collision_moments(folder, dt):
 
 def row(actor, field, summaries, folders):
     r = [s["race"] for s in summaries]
-    moments = [m for d in folders for m in collision_moments(d, CONTROL_DT)]
+    moments = [m for d in folders for m in collision_moments(d)]
     where = [w for _, w in moments]
     finished = [x["end_reason"] == "max_laps" for x in r]
     collisions = [x["collisions"] for x in r]
