@@ -333,8 +333,12 @@ def train(cfg, run_dir, track, resume=False):
         rows, evals = [list(csv.DictReader((run_dir / f).read_text().splitlines()))[:state[n]]
                        for f, n in (("episodes.csv", "episode"), ("evals.csv", "eval_rows"))]
     else:
-        agent = DDPG(env.observation_space.shape[0], env.action_space, seed=cfg.seed,
-                     device=cfg.device, **cfg.ddpg)
+        obs_dim = env.observation_space.shape[0]
+        # In traffic the sectors read 1.0 (no car) whenever ours drives alone: the networks
+        # take them minus 1.0, 0 for no car (ddpg.shift_tensor says why; README, deviation 15).
+        no_car = np.r_[np.zeros(29), np.ones(OPPONENT_SECTORS)] if cfg.traffic else None
+        agent = DDPG(obs_dim, env.action_space, obs_shift=no_car,
+                     seed=cfg.seed, device=cfg.device, **cfg.ddpg)
         if cfg.init_actor:
             start_actor_from(agent, Path(cfg.init_actor))
         state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "eval_rows": 0}

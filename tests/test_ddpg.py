@@ -563,6 +563,29 @@ def test_save_actor_is_small_and_acts_the_same(tmp_path):
         np.testing.assert_array_equal(back.act(o), agent.act(o))
 
 
+def test_obs_shift_is_subtracted_before_both_networks_and_travels_with_the_files(tmp_path):
+    shift = np.array([0.0, 1.0, -2.0])
+    agent = tiny_agent(obs_shift=shift)
+    plain = tiny_agent()  # the same seed: the same weights, no shift
+    obs = np.random.default_rng(4).normal(size=(6, 3)).astype(np.float32)
+    action = np.random.default_rng(5).uniform(-1, 1, (6, 2)).astype(np.float32)
+    s, a, moved = torch.from_numpy(obs), torch.from_numpy(action), torch.from_numpy(obs - shift)
+    with torch.no_grad():
+        assert torch.allclose(agent.actor(s), plain.actor(moved.float()))
+        assert torch.allclose(agent.critic(s, a), plain.critic(moved.float(), a))
+        assert torch.equal(agent.actor_target.obs_shift, agent.actor.obs_shift)
+        assert torch.equal(agent.critic_target.obs_shift, torch.tensor(shift).float())
+    agent.save(tmp_path / "ck.pt")
+    agent.save_actor(tmp_path / "actor.pt")
+    for back in (DDPG.load(tmp_path / "ck.pt"), DDPG.load_actor(tmp_path / "actor.pt")):
+        np.testing.assert_array_equal(back.obs_shift.numpy(), shift)
+        for o in obs:
+            np.testing.assert_array_equal(back.act(o), agent.act(o))
+    assert set(agent.actor.state_dict()) == set(plain.actor.state_dict())  # not a weight
+    with pytest.raises(ValueError, match=r"obs_shift: needs 3 values.*\(2,\)"):
+        tiny_agent(obs_shift=[0.0, 1.0])
+
+
 def test_a_float64_action_space_survives_the_round_trip(tmp_path):
     space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
     agent = tiny_agent(space)

@@ -373,6 +373,15 @@ def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(ti
                           training=True).end_on_contact
     actor = DDPG.load_actor(run_dir / "actor_best.pt")
     assert actor.obs_dim == 65
+    # its networks take the sectors minus "no car": alone, the 36 sectors' weights are idle
+    alone, _ = train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "train", 10, 1).reset()
+    np.testing.assert_array_equal(alone[29:], 1.0)
+    idle = copy.deepcopy(actor.actor)
+    with torch.no_grad():
+        idle.net[0].weight[:, 29:] = 5.0
+        s = torch.from_numpy(alone)[None]
+        assert torch.equal(idle(s), actor.actor(s))
+        assert not torch.equal(idle(s + 0.1), actor.actor(s + 0.1))
     race = np.load(run_dir / "eval_race.npz")
     assert len(race["opponent_skills"]) == 9
     # the training episodes: random points, and for about half of them random places and
