@@ -58,25 +58,37 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig.noise: 'reference' or 'gaussian', not {self.noise!r}")
 
 # ------------------------------------------------------------------ networks (Figure 2) -----
-def shift_tensor(obs_dim, obs_shift):
-    """What the networks subtract from each observation first (default: nothing). An input that
-    sits at one value c in most states (an opponents sector reading "no car" whenever ours
-    drives alone) acts as a second bias of its layer, c times a weight: Adam moves each such
-    weight about lr per step, so 36 of them move the layer's bias ~37x as fast. Shifted by c,
-    the input reads 0 there and adds nothing."""
-    shift = torch.zeros(obs_dim) if obs_shift is None else torch.as_tensor(obs_shift).float()
-    if shift.shape != (obs_dim,):
-        raise ValueError(f"obs_shift: needs {obs_dim} values, one per observation, got "
-                         f"{tuple(shift.shape)}")
-    return shift
+def near_scale_tensor(obs_dim, near_scale):
+    """k >= 0 per observation (default 0 for all): the networks take an observation x as it is
+    where k is 0, else as a closeness, max(0, 1 - k x). train.py --traffic gives the 36
+    opponents sectors (x: distance / 200, 1.0 for no car) k = 200 m / 50 m: 1 for a car touching
+    ours, 0 for one 50 m away or more, or none. Two reasons. A sector read raw sits at 1.0
+    whenever ours drives alone, and an input stuck at c acts as a second bias of its layer, c
+    times a weight: Adam moves each such weight about lr per step, so 36 of them move the bias
+    ~37x as fast; as a closeness it reads 0 there. And read raw, a car 40 m behind moves a
+    sector as much as a car 10 m ahead does; as a closeness it adds nothing, and the actor can
+    drive as it learnt to alone until a car comes near (README, "Beyond the paper: racing in
+    traffic")."""
+    scale = torch.zeros(obs_dim) if near_scale is None else torch.as_tensor(near_scale).float()
+    if scale.shape != (obs_dim,):
+        raise ValueError(f"near_scale: needs {obs_dim} values, one per observation, got "
+                         f"{tuple(scale.shape)}")
+    if (scale < 0).any():
+        raise ValueError(f"near_scale: needs values >= 0, got {scale.min().item()}")
+    return scale
+
+def network_input(obs, near_scale):
+    """What both networks read: each observation as it is, or as a closeness."""
+    return torch.where(near_scale > 0, torch.relu(1.0 - near_scale * obs), obs)
 
 class Actor(nn.Module):
     """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> z per action dimension, then a tanh
     head for steering ([-h, h]) and sigmoid heads for throttle, brake ([low, high] = [0, 1])."""
     def __init__(self, obs_dim, low, high, hidden1=300, hidden2=600, final_init_std=1e-4,
-                 obs_shift=None):
+                 near_scale=None):
         super().__init__()
-        self.register_buffer("obs_shift", shift_tensor(obs_dim, obs_shift), persistent=False)
+        self.register_buffer("near_scale", near_scale_tensor(obs_dim, near_scale),
+                             persistent=False)
         self.net = nn.Sequential(nn.Linear(obs_dim, hidden1), nn.ReLU(),
                                  nn.Linear(hidden1, hidden2), nn.ReLU(),
                                  nn.Linear(hidden2, len(low)))
@@ -87,7 +99,7 @@ class Actor(nn.Module):
 
     def forward(self, obs):
         low, high = self.bounds
-        z = self.net(obs - self.obs_shift)
+        z = self.net(network_input(obs, self.near_scale))
         tanh_head = high * torch.tanh(z)                           # steering
         sigmoid_head = low + (high - low) * torch.sigmoid(z)       # throttle, brake
         return torch.where(low == -high, tanh_head, sigmoid_head)
@@ -96,9 +108,10 @@ class Critic(nn.Module):
     """Q_w(s, a), Figure 2b: obs -> 300 ReLU -> 600 linear; action -> 600 linear; their sum
     (the merge layer: the action enters at the second hidden layer) -> 600 ReLU -> one Q.
     One scalar, as in eqs. 3-7 (the reference's critic printed one per action dimension)."""
-    def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600, obs_shift=None):
+    def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600, near_scale=None):
         super().__init__()
-        self.register_buffer("obs_shift", shift_tensor(obs_dim, obs_shift), persistent=False)
+        self.register_buffer("near_scale", near_scale_tensor(obs_dim, near_scale),
+                             persistent=False)
         self.state_in = nn.Linear(obs_dim, hidden1)
         self.state_to_merge = nn.Linear(hidden1, hidden2)
         self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # 2 summed biases are 1
@@ -106,7 +119,7 @@ class Critic(nn.Module):
         self.q_out = nn.Linear(hidden2, 1)
 
     def forward(self, obs, action):
-        state = torch.relu(self.state_in(obs - self.obs_shift))
+        state = torch.relu(self.state_in(network_input(obs, self.near_scale)))
         merge = self.state_to_merge(state) + self.action_to_merge(action)
         # Pitfall: without the squeeze, (batch, 1) - (batch,) broadcasts delta to (batch, batch).
         return self.q_out(torch.relu(self.merged(merge))).squeeze(-1)
@@ -175,10 +188,10 @@ class ExplorationNoise:
 class DDPG:
     """The actor mu, critic Q, their targets mu' and Q' (exact copies at first; the reference's
     started from their own random weights), the replay buffer and the exploration noise."""
-    def __init__(self, obs_dim, action_space, config=None, obs_shift=None, **overrides):
+    def __init__(self, obs_dim, action_space, config=None, near_scale=None, **overrides):
         cfg = self.config = replace(config or DDPGConfig(), **overrides)  # checks them again
         self.obs_dim, self.action_space = int(obs_dim), action_space
-        self.obs_shift = shift_tensor(self.obs_dim, obs_shift)  # see shift_tensor
+        self.near_scale = near_scale_tensor(self.obs_dim, near_scale)
         self.low = action_space.low.astype(np.float64).ravel()
         self.high = action_space.high.astype(np.float64).ravel()
         self.device = torch.device(cfg.device)
@@ -190,9 +203,9 @@ class DDPG:
         with torch.random.fork_rng(devices=[]):  # a seeded init that leaves torch's RNG alone
             torch.manual_seed(cfg.seed)
             self.actor = Actor(obs_dim, self.low, self.high, cfg.hidden1, cfg.hidden2,
-                               cfg.final_init_std, self.obs_shift).to(self.device)
+                               cfg.final_init_std, self.near_scale).to(self.device)
             self.critic = Critic(obs_dim, len(self.low), cfg.hidden1, cfg.hidden2,
-                                 self.obs_shift).to(self.device)
+                                 self.near_scale).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         fused = self.device.type in ("cpu", "cuda", "mps", "xpu")  # one kernel per Adam step
@@ -288,7 +301,7 @@ class DDPG:
         space = self.action_space
         state.update({name: getattr(self, name).state_dict() for name in self.PARTS[fmt]},
                      format=fmt, config=asdict(self.config), obs_dim=self.obs_dim,
-                     obs_shift=self.obs_shift,
+                     near_scale=self.near_scale,
                      bounds=torch.tensor(np.stack([space.low, space.high])))
         torch.save(state, f"{path}.tmp")
         os.replace(f"{path}.tmp", path)  # one atomic step: a crash mid-write leaves the old file
@@ -304,7 +317,7 @@ class DDPG:
                 raise ValueError(f"expected a {fmt!r} file, found {found!r}")
             low, high = state["bounds"].numpy()
             agent = cls(state["obs_dim"], gym.spaces.Box(low, high, dtype=low.dtype),
-                        DDPGConfig(**state["config"]), state.get("obs_shift"))  # none: zeros
+                        DDPGConfig(**state["config"]), state.get("near_scale"))  # none: 0
             for name in cls.PARTS[fmt]:
                 getattr(agent, name).load_state_dict(state[name])
             if fmt == cls.CHECKPOINT:

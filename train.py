@@ -30,13 +30,14 @@ import numpy as np
 import torch
 
 from ddpg import DDPG, DDPGConfig
-from torcs_env import OPPONENT_SECTORS, SKILL_NAMES, Track, TorcsEnv
+from torcs_env import OPPONENT_NONE, OPPONENT_SECTORS, SKILL_NAMES, Track, TorcsEnv
 
 RUNS = Path("runs")
 # §4.2's field. The paper's car "easily" overtook its 9 TORCS robots and led after one or two
 # laps, so they were slower than it: the three slowest skill levels stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
-TRAFFIC_MIN_STEPS = 60_000      # --traffic's step floor: about half an hour (README, dev. 15)
+TRAFFIC_MIN_STEPS = 60_000      # --traffic's step floor (README, "racing in traffic")
+NEAR_M = 50.0                   # m: --traffic's networks read a car this far off as none
 
 # -------- §4.1 Configuration ---------------------------------------------------------------------
 def flag(default, help, low=None):
@@ -334,10 +335,11 @@ def train(cfg, run_dir, track, resume=False):
                        for f, n in (("episodes.csv", "episode"), ("evals.csv", "eval_rows"))]
     else:
         obs_dim = env.observation_space.shape[0]
-        # In traffic the sectors read 1.0 (no car) whenever ours drives alone: the networks
-        # take them minus 1.0, 0 for no car (ddpg.shift_tensor says why; README, deviation 15).
-        no_car = np.r_[np.zeros(29), np.ones(OPPONENT_SECTORS)] if cfg.traffic else None
-        agent = DDPG(obs_dim, env.action_space, obs_shift=no_car,
+        # In traffic the networks read each sector as a closeness, 0 for a car NEAR_M away or
+        # more, or none (ddpg.near_scale_tensor says why).
+        near = np.r_[np.zeros(29), np.full(OPPONENT_SECTORS, OPPONENT_NONE / NEAR_M)] \
+            if cfg.traffic else None
+        agent = DDPG(obs_dim, env.action_space, near_scale=near,
                      seed=cfg.seed, device=cfg.device, **cfg.ddpg)
         if cfg.init_actor:
             start_actor_from(agent, Path(cfg.init_actor))

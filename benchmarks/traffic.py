@@ -8,10 +8,11 @@ Each actor races from 5th, 3 laps, on the grids seeded 1000.. (train.py --eval -
 --eval-episodes N, as benchmarks/train_seeds.py's races: seeds no training used), against both
 fields: train.PAPER_FIELD (the slower levels) and TorcsEnv's default (every level). Each
 evaluation also drives the actor alone from the line first (2 laps). Per actor and field: our
-collisions per race (median), races finished (3 laps, not off the track or backwards), places,
-leading after at most 2 laps; alone, the best lap; and when our collisions came (in the
-first 20 s, the start and first corners) and where the car nearest ours was then (ahead of
-it, beside it, behind it). The first two actors are drawn per race in
+collisions per race (median), races finished (3 laps, not off the track or backwards), how
+the races ended, places, leading after at most 2 laps; alone, the best lap; and when our
+collisions came (in the first 20 s, the start and first corners) and where the car nearest
+ours was then (ahead of it, beside it, behind it); in the races that ended without progress,
+where the cars near ours were when it stopped. The first two actors are drawn per race in
 results/traffic.png; --gif writes the second actor's first race as results/traffic_race.gif.
 Tables in results/traffic.md; the races' folders in RUNS/traffic-races/.
 """
@@ -20,6 +21,7 @@ import hashlib
 import json
 import statistics
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,7 @@ from train_seeds import RACE_SEEDS, markdown, race_grids  # noqa: E402
 
 FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
 EARLY_S = 20.0      # s: the start and the first corners, where the field is still bunched
+STALL_NEAR_M = 15.0  # m: a car this near ours when it stopped was one it waited for
 
 
 def label(actor):
@@ -49,41 +52,63 @@ def races(actor, field, n, runs_dir):
     return race_grids(actor, n, out, FIELDS[field])
 
 
+def where_is(pose, xy):
+    """Where a car whose centre is at xy is from ours at pose (x, y, yaw): "ahead" if more than
+    half a car length ahead of ours along our heading, "behind" if as far behind, else
+    "beside". (Race distances would not do: a car lapping ours is a lap ahead.)"""
+    x, y, yaw = pose
+    along = (np.asarray(xy) - (x, y)) @ (np.cos(yaw), np.sin(yaw))
+    return "ahead" if along > CAR_LENGTH / 2 else "behind" if along < -CAR_LENGTH / 2 \
+        else "beside"
+
+
 def collision_moments(folder):
-    """Each of our collisions in a race: its time (s), and where the car nearest ours was then:
-    its centre more than half a car length ahead of ours along our heading, as far behind, or
-    beside (between), from the race's recording and config. (Race distances would not do: a
-    car lapping ours is a lap ahead.)"""
+    """Each of our collisions in a race: its time (s), and where the car nearest ours was then
+    (where_is), from the race's recording and config."""
     race = np.load(folder / "eval_race.npz")
     dt = json.loads((folder / "config.json").read_text())["control_dt"]
     new, moments = np.diff(race["collisions"], prepend=0), []
     for t in np.flatnonzero(new):
-        x, y, yaw = race["pose"][t]
-        offsets = race["opponent_poses"][t, :, :2] - (x, y)
-        nearest = offsets[np.argmin(np.hypot(*offsets.T))]
-        along = nearest @ (np.cos(yaw), np.sin(yaw))
-        where = "ahead" if along > CAR_LENGTH / 2 else "behind" if along < -CAR_LENGTH / 2 \
-            else "beside"
-        moments += [((t + 1) * dt, where)] * int(new[t])
+        others = race["opponent_poses"][t, :, :2]
+        nearest = others[np.argmin(np.hypot(*(others - race["pose"][t, :2]).T))]
+        moments += [((t + 1) * dt, where_is(race["pose"][t], nearest))] * int(new[t])
     return moments
+
+
+def stall_neighbours(folder):
+    """Where the cars within STALL_NEAR_M of ours were (where_is) at the last step of a race
+    that ended without progress: what our car waited for; [] for any other race."""
+    if json.loads((folder / "summary.json").read_text())["race"]["end_reason"] != "no_progress":
+        return []
+    race = np.load(folder / "eval_race.npz")
+    pose, others = race["pose"][-1], race["opponent_poses"][-1, :, :2]
+    return [where_is(pose, xy) for xy in others if np.hypot(*(xy - pose[:2])) < STALL_NEAR_M]
+
+
+def endings(races):
+    """How the races ended, most often first: "max_laps 3, no_progress 7"."""
+    return ", ".join(f"{k} {n}" for k, n in Counter(r["end_reason"] for r in races).most_common())
 
 
 def row(actor, field, summaries, folders):
     r = [s["race"] for s in summaries]
     moments = [m for d in folders for m in collision_moments(d)]
     where = [w for _, w in moments]
+    stalled = [w for d in folders for w in stall_neighbours(d)]
     finished = [x["end_reason"] == "max_laps" for x in r]
     collisions = [x["collisions"] for x in r]
     return {"actor": label(actor), "field": field,
             "collisions": collisions, "median": statistics.median(collisions),
-            "finished": f"{sum(finished)}/{len(r)}",
+            "finished": f"{sum(finished)}/{len(r)}", "ended": endings(r),
             "final P": [x["final_position"] for x in r],
             "led after lap 1 or 2": f"{sum(1 in x['position_after_lap'][:2] for x in r)}/{len(r)}",
             "best lap alone s": round(summaries[0]["alone"]["best_lap_s"] or 0.0, 1) or "-",
             f"collisions in the first {EARLY_S:g} s": f"{sum(t <= EARLY_S for t, _ in moments)}"
                                                       f"/{len(moments)}",
             "car nearest: ahead / beside / behind": " / ".join(
-                str(where.count(k)) for k in ("ahead", "beside", "behind"))}
+                str(where.count(k)) for k in ("ahead", "beside", "behind")),
+            f"no-progress ends, cars within {STALL_NEAR_M:g} m: ahead / beside / behind":
+                " / ".join(str(stalled.count(k)) for k in ("ahead", "beside", "behind"))}
 
 
 def figure(rows, path):

@@ -563,27 +563,34 @@ def test_save_actor_is_small_and_acts_the_same(tmp_path):
         np.testing.assert_array_equal(back.act(o), agent.act(o))
 
 
-def test_obs_shift_is_subtracted_before_both_networks_and_travels_with_the_files(tmp_path):
-    shift = np.array([0.0, 1.0, -2.0])
-    agent = tiny_agent(obs_shift=shift)
-    plain = tiny_agent()  # the same seed: the same weights, no shift
-    obs = np.random.default_rng(4).normal(size=(6, 3)).astype(np.float32)
-    action = np.random.default_rng(5).uniform(-1, 1, (6, 2)).astype(np.float32)
-    s, a, moved = torch.from_numpy(obs), torch.from_numpy(action), torch.from_numpy(obs - shift)
+def test_near_scale_reads_inputs_as_closeness_in_both_networks_and_travels_with_files(tmp_path):
+    scale = np.array([0.0, 4.0, 0.5])     # the first as it is, the others max(0, 1 - k x)
+    agent = tiny_agent(near_scale=scale)
+    plain = tiny_agent()  # the same seed: the same weights, raw inputs
+    obs = np.array([[0.3, 0.0, 1.0], [-2.0, 0.1, 3.0], [1.5, 0.25, -1.0], [0.0, 1.0, 2.0]],
+                   np.float32)
+    # by hand: x2 = 1 - 4 x, 0 from x = 0.25 on; x3 = 1 - x / 2, 0 from x = 2 on
+    seen = np.array([[0.3, 1.0, 0.5], [-2.0, 0.6, 0.0], [1.5, 0.0, 1.5], [0.0, 0.0, 0.0]],
+                    np.float32)
+    action = np.random.default_rng(5).uniform(-1, 1, (4, 2)).astype(np.float32)
+    s, a, by_hand = torch.from_numpy(obs), torch.from_numpy(action), torch.from_numpy(seen)
     with torch.no_grad():
-        assert torch.allclose(agent.actor(s), plain.actor(moved.float()))
-        assert torch.allclose(agent.critic(s, a), plain.critic(moved.float(), a))
-        assert torch.equal(agent.actor_target.obs_shift, agent.actor.obs_shift)
-        assert torch.equal(agent.critic_target.obs_shift, torch.tensor(shift).float())
+        assert torch.allclose(agent.actor(s), plain.actor(by_hand), atol=1e-6)
+        assert torch.allclose(agent.critic(s, a), plain.critic(by_hand, a), atol=1e-6)
+        assert not torch.allclose(agent.actor(s), plain.actor(s))
+        for net in (agent.actor_target, agent.critic_target):
+            assert torch.equal(net.near_scale, torch.tensor(scale).float())
     agent.save(tmp_path / "ck.pt")
     agent.save_actor(tmp_path / "actor.pt")
     for back in (DDPG.load(tmp_path / "ck.pt"), DDPG.load_actor(tmp_path / "actor.pt")):
-        np.testing.assert_array_equal(back.obs_shift.numpy(), shift)
+        np.testing.assert_array_equal(back.near_scale.numpy(), scale)
         for o in obs:
             np.testing.assert_array_equal(back.act(o), agent.act(o))
     assert set(agent.actor.state_dict()) == set(plain.actor.state_dict())  # not a weight
-    with pytest.raises(ValueError, match=r"obs_shift: needs 3 values.*\(2,\)"):
-        tiny_agent(obs_shift=[0.0, 1.0])
+    with pytest.raises(ValueError, match=r"near_scale: needs 3 values.*\(2,\)"):
+        tiny_agent(near_scale=[0.0, 1.0])
+    with pytest.raises(ValueError, match=r"near_scale: needs values >= 0, got -1"):
+        tiny_agent(near_scale=[0.0, -1.0, 0.0])
 
 
 def test_a_float64_action_space_survives_the_round_trip(tmp_path):

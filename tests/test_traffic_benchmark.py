@@ -1,5 +1,6 @@
-"""benchmarks/traffic.py's reading of a race (README, deviation 15): when our collisions came and
-where the car nearest ours was then. A hand-made recording; no race is driven."""
+"""benchmarks/traffic.py's reading of races (README, "Beyond the paper: racing in traffic"):
+when our collisions came and where the car nearest ours was then, and how races ended.
+Hand-made recordings; no race is driven."""
 import json
 import sys
 from pathlib import Path
@@ -30,3 +31,18 @@ def test_collision_moments_time_each_collision_and_place_the_nearest_car(tmp_pat
     # the time in the race's own steps
     recording(tmp_path, np.pi, near, [2, 2, 2, 2, 2, 2], control_dt=0.5)
     assert traffic.collision_moments(tmp_path) == [(0.5, "behind")] * 2
+
+
+def test_endings_count_how_the_races_ended_most_often_first():
+    races = [{"end_reason": e} for e in ("off_track", "no_progress", "max_laps", "no_progress")]
+    assert traffic.endings(races) == "no_progress 2, off_track 1, max_laps 1"
+
+
+def test_stall_neighbours_place_the_cars_near_ours_when_a_race_ended_without_progress(tmp_path):
+    # ours heading +y (yaw pi/2): car 0 3 m behind it at the end, car 1 50 m off (too far)
+    recording(tmp_path, np.pi / 2, [(0.0, 20.0), (0.0, -3.0)], [0, 0])
+    for end, cars in (("no_progress", ["behind"]), ("off_track", [])):
+        (tmp_path / "summary.json").write_text(json.dumps({"race": {"end_reason": end}}))
+        assert traffic.stall_neighbours(tmp_path) == cars
+    assert traffic.where_is((0.0, 0.0, np.pi / 2), (1.0, 3.0)) == "ahead"
+    assert traffic.where_is((0.0, 0.0, np.pi / 2), (-2.0, 2.0)) == "beside"

@@ -8,6 +8,7 @@ import os
 import re
 import shutil
 import signal
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -373,15 +374,20 @@ def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(ti
                           training=True).end_on_contact
     actor = DDPG.load_actor(run_dir / "actor_best.pt")
     assert actor.obs_dim == 65
-    # its networks take the sectors minus "no car": alone, the 36 sectors' weights are idle
+    # its networks read the sectors as closeness to 50 m: alone, or with every car 50 m off
+    # or more, the 36 sectors' weights are idle; a car nearer counts
     alone, _ = train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "train", 10, 1).reset()
     np.testing.assert_array_equal(alone[29:], 1.0)
     idle = copy.deepcopy(actor.actor)
     with torch.no_grad():
         idle.net[0].weight[:, 29:] = 5.0
         s = torch.from_numpy(alone)[None]
-        assert torch.equal(idle(s), actor.actor(s))
-        assert not torch.equal(idle(s + 0.1), actor.actor(s + 0.1))
+        far, near = s.clone(), s.clone()
+        far[0, 29:] = 50.0 / 200.0                  # a car 50 m off in every sector
+        near[0, 29 + 18] = 20.0 / 200.0             # one 20 m ahead
+        for x in (s, far):
+            assert torch.equal(idle(x), actor.actor(x))
+        assert not torch.equal(idle(near), actor.actor(near))
     race = np.load(run_dir / "eval_race.npz")
     assert len(race["opponent_skills"]) == 9
     # the training episodes: random points, and for about half of them random places and
@@ -408,6 +414,20 @@ def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(ti
     assert json.loads((out / "config.json").read_text())["traffic"]
     with pytest.raises(SystemExit, match="29 observations; --traffic needs one that sees"):
         train.main(["--eval", str(tiny / "actor_best.pt"), "--traffic", "--run-dir", str(out)])
+
+
+def test_the_committed_actors_race_as_their_files_say(tmp_path):
+    results = Path(train.__file__).resolve().parent / "results"
+    for name, wide in (("actor_aalborg.pt", 29), ("actor_traffic.pt", 65)):
+        actor = DDPG.load_actor(results / name)
+        assert actor.obs_dim == wide
+        # the sectors (distance / 200 m) read as closeness to 50 m: k = 200 / 50; or none
+        scale = np.r_[np.zeros(29), np.full(wide - 29, 200.0 / 50.0)]
+        np.testing.assert_array_equal(actor.near_scale.numpy(), scale)
+        out = tmp_path / name
+        train.main(["--eval", str(results / name), "--mode", "compete", "--eval-max-steps", "5",
+                    "--run-dir", str(out)])
+        assert json.loads((out / "config.json").read_text())["traffic"] == (wide == 65)
 
 
 def test_init_actor_starts_a_wider_actor_as_the_saved_one(tiny, tmp_path):
