@@ -75,10 +75,11 @@ def collision_moments(folder):
     return moments
 
 
-def stall_neighbours(folder):
+def stall_neighbours(folder, summary):
     """Where the cars within STALL_NEAR_M of ours were (where_is) at the last step of a race
-    that ended without progress: what our car waited for; [] for any other race."""
-    if json.loads((folder / "summary.json").read_text())["race"]["end_reason"] != "no_progress":
+    that ended without progress (its summary says): what our car waited for; [] for any other
+    race."""
+    if summary["end_reason"] != "no_progress":
         return []
     race = np.load(folder / "eval_race.npz")
     pose, others = race["pose"][-1], race["opponent_poses"][-1, :, :2]
@@ -94,7 +95,7 @@ def row(actor, field, summaries, folders):
     r = [s["race"] for s in summaries]
     moments = [m for d in folders for m in collision_moments(d)]
     where = [w for _, w in moments]
-    stalled = [w for d in folders for w in stall_neighbours(d)]
+    stalled = [w for x, d in zip(r, folders) for w in stall_neighbours(d, x)]
     finished = [x["end_reason"] == "max_laps" for x in r]
     collisions = [x["collisions"] for x in r]
     return {"actor": label(actor), "field": field,

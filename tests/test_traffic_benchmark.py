@@ -42,7 +42,6 @@ def test_stall_neighbours_place_the_cars_near_ours_when_a_race_ended_without_pro
     # ours heading +y (yaw pi/2): car 0 3 m behind it at the end, car 1 50 m off (too far)
     recording(tmp_path, np.pi / 2, [(0.0, 20.0), (0.0, -3.0)], [0, 0])
     for end, cars in (("no_progress", ["behind"]), ("off_track", [])):
-        (tmp_path / "summary.json").write_text(json.dumps({"race": {"end_reason": end}}))
-        assert traffic.stall_neighbours(tmp_path) == cars
+        assert traffic.stall_neighbours(tmp_path, {"end_reason": end}) == cars
     assert traffic.where_is((0.0, 0.0, np.pi / 2), (1.0, 3.0)) == "ahead"
     assert traffic.where_is((0.0, 0.0, np.pi / 2), (-2.0, 2.0)) == "beside"
