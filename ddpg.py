@@ -39,6 +39,7 @@ class DDPGConfig:
     gaussian_sigma: float = 0.1     # "gaussian": std as a fraction of each dim's half-range
     epsilon_decay_steps: int = 100_000  # noise scale epsilon: 1 -> 0 linearly over these steps
     critic_warmup_updates: int = 0  # updates of Q alone before mu's first (a warm-started mu)
+    blind_steer: bool = False       # mu's steering (action 0) reads each closeness as 0, no car
     stochastic_brake: bool = False  # the reference author's TORCS variant: on brake_prob of
     brake_prob: float = 0.1         # exploration steps the brake (action index 2) takes
     brake_noise: Tuple[float, float, float] = (0.2, 1.0, 0.10)  # this (mu, theta, sigma)
@@ -85,8 +86,9 @@ class Actor(nn.Module):
     """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> z per action dimension, then a tanh
     head for steering ([-h, h]) and sigmoid heads for throttle, brake ([low, high] = [0, 1])."""
     def __init__(self, obs_dim, low, high, hidden1=300, hidden2=600, final_init_std=1e-4,
-                 near_scale=None):
+                 near_scale=None, blind_steer=False):
         super().__init__()
+        self.blind_steer = blind_steer
         self.register_buffer("near_scale", near_scale_tensor(obs_dim, near_scale),
                              persistent=False)
         self.net = nn.Sequential(nn.Linear(obs_dim, hidden1), nn.ReLU(),
@@ -99,7 +101,11 @@ class Actor(nn.Module):
 
     def forward(self, obs):
         low, high = self.bounds
-        z = self.net(network_input(obs, self.near_scale))
+        x = network_input(obs, self.near_scale)
+        z = self.net(x)
+        if self.blind_steer:    # the cars move the pedals, not the wheel (train.py --traffic)
+            z_road = self.net(torch.where(self.near_scale > 0, 0.0, x))
+            z = torch.cat((z_road[..., :1], z[..., 1:]), dim=-1)
         tanh_head = high * torch.tanh(z)                           # steering
         sigmoid_head = low + (high - low) * torch.sigmoid(z)       # throttle, brake
         return torch.where(low == -high, tanh_head, sigmoid_head)
@@ -203,7 +209,8 @@ class DDPG:
         with torch.random.fork_rng(devices=[]):  # a seeded init that leaves torch's RNG alone
             torch.manual_seed(cfg.seed)
             self.actor = Actor(obs_dim, self.low, self.high, cfg.hidden1, cfg.hidden2,
-                               cfg.final_init_std, self.near_scale).to(self.device)
+                               cfg.final_init_std, self.near_scale, cfg.blind_steer
+                               ).to(self.device)
             self.critic = Critic(obs_dim, len(self.low), cfg.hidden1, cfg.hidden2,
                                  self.near_scale).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
@@ -257,7 +264,7 @@ class DDPG:
             self.actor_optim.zero_grad()                        # anywhere: let it learn first
             # Pitfall: a plain backward() would also add this loss's gradient into the critic's
             # .grad; inputs= computes the actor's alone and leaves the critic's as eq. 6 left it.
-            actor_loss.backward(inputs=list(self.actor.parameters()))
+            actor_loss.backward(inputs=[p for p in self.actor.parameters() if p.requires_grad])
             self.actor_optim.step()  # eq. 7: descending -Q climbs Q
         with torch.no_grad():  # p_targ.lerp_(p, tau) = tau p + (1 - tau) p_targ, in place
             for theta_targ, theta in zip(self.actor_target.parameters(), self.actor.parameters()):

@@ -97,7 +97,10 @@ def fig5_training(runs, track, out):
         ax.set_xlabel("training episode")
     handles, labels = axes[1, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
-    fig.suptitle(f"Figure 5: Model performance in episodes (training mode, {track.name})")
+    cfg = runs[0]["cfg"]
+    among = ("training mode" if not cfg.traffic else "among cars" if cfg.traffic_share == 1
+             else "among cars and alone")
+    fig.suptitle(f"Figure 5: Model performance in episodes ({among}, {track.name})")
     fig.tight_layout(rect=(0, 0.01 + 0.018 * -(-len(labels) // 3), 1, 0.97))
     fig.savefig(out, dpi=100)
     plt.close(fig)

@@ -3,7 +3,7 @@
     python train.py                      # §4.2: 200 episodes (on until 20000 steps), the race
     python train.py --episodes 20        # exactly 20 episodes;  --resume RUN_DIR continues one
     python train.py --eval results/actor_aalborg.pt --mode compete   # evaluate only
-    python train.py --traffic            # beyond the paper: trained among cars, seeing them
+    python train.py --traffic            # beyond the paper: the actor among cars, seeing them
 
 §4.1's hyperparameters are ddpg.DDPGConfig's defaults. §4.2: about 200 episodes alone, each
 ending off the track or facing backwards (ours also after a lap or 2500 steps), then a race
@@ -36,8 +36,18 @@ RUNS = Path("runs")
 # §4.2's field. The paper's car "easily" overtook its 9 TORCS robots and led after one or two
 # laps, so they were slower than it: the three slowest skill levels stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
-TRAFFIC_MIN_STEPS = 60_000      # --traffic's step floor (README, "racing in traffic")
+TRAFFIC_MIN_STEPS = 60_000      # --traffic --learn all's step floor (README, "racing in traffic")
 NEAR_M = 50.0                   # m: --traffic's networks read a car this far off as none
+# --traffic's recipe, --learn sectors (README, "Beyond the paper: racing in traffic"): from the
+# paper-faithful actor, its steering blind to the cars; the critic learns alone first, since
+# an untrained Q would steer mu anywhere; exploration narrow, about the actions of an actor
+# that already drives; and a step 10x smaller, as each sector's weight moves by about it at
+# every update (Adam), and on the grid 6-8 sectors read a car within NEAR_M at once.
+PAPER_ACTOR = "results/actor_aalborg.pt"
+SECTORS_STEPS = 40_000
+SECTORS_DDPG = {"blind_steer": True, "critic_warmup_updates": 15_000, "noise": "gaussian",
+                "gaussian_sigma": 0.1, "stochastic_brake": False,
+                "epsilon_decay_steps": 30_000, "actor_lr": 1e-5}
 
 # -------- §4.1 Configuration ---------------------------------------------------------------------
 def flag(default, help, low=None):
@@ -55,8 +65,10 @@ class TrainConfig:
                          "and on until {min_steps} steps; an explicit N runs N episodes)", 1)
     # 200 short early episodes hold too little experience to learn a lap: hence a step floor.
     min_steps: int = flag(20_000, "on past --episodes until this many steps (default: "
-                          f"{{min_steps}}, --traffic {TRAFFIC_MIN_STEPS}; 0 with --episodes)", 0)
-    total_steps: int = flag(60_000, "the run's step budget (default {total_steps})", 1)
+                          f"{{min_steps}}, --traffic {SECTORS_STEPS}, with --learn all "
+                          f"{TRAFFIC_MIN_STEPS}; 0 with --episodes)", 0)
+    total_steps: int = flag(60_000, "the run's step budget (default {total_steps}, --traffic "
+                            f"{SECTORS_STEPS})", 1)
     # Bounds on an episode, where §4.2 allows 60000 iterations (hours at 0.2 s a step).
     max_episode_steps: int = flag(2_500, "default {max_episode_steps}, and one lap", 1)
     max_episode_laps: int = 1
@@ -70,12 +82,14 @@ class TrainConfig:
                              "0: eq. 10 alone, the paper's)", 0)
     # Beyond the paper (README, deviation 15): episodes among 9 scripted cars of random
     # skills, from a random grid place at a random point (a rolling start), seeing them (the
-    # observation's 36 opponents sectors), with a cost of contact; chosen on races.
+    # observation's 36 opponents sectors), with a cost of contact; chosen on races. Its
+    # recipe (--learn sectors) is SECTORS_DDPG's and these flags' --traffic defaults.
     traffic: bool = flag(False, "train among cars, seeing them, with --contact-cost")
-    # Alone episodes keep plain driving in the replay buffer while traffic is still too hard
-    # to lap in (README, deviation 15).
+    # From random weights (--learn all), alone episodes keep plain driving in the replay
+    # buffer while traffic is still too hard to lap in (README, deviation 15).
     traffic_share: float = flag(0.5, "with --traffic: the share of training episodes among "
-                                "the cars, the rest alone (default {traffic_share})")
+                                "the cars, the rest alone (default 1; --learn all: "
+                                "{traffic_share})")
     # Races start at rest on the grid, where a rolling start at a random speed rarely is.
     standing_share: float = 0.5     # with --traffic: the share of traffic episodes from rest
     # Leaving the track ends an episode, and DDPG learns to stay on it: so does contact.
@@ -85,8 +99,11 @@ class TrainConfig:
     headway_cost: float = flag(1.0, "with --traffic: zeta of reward.py's cost of closing in on "
                                "the car ahead (default {headway_cost})", 0)
     init_actor: str = flag("", "start the actor from this actor file, the values it never saw "
-                           "weighted 0 (e.g. --traffic --init-actor results/actor_aalborg.pt; "
-                           "with --ddpg critic_warmup_updates=N, README deviation 15)")
+                           f"weighted 0 (--traffic: {PAPER_ACTOR}; --learn all: none)")
+    # Alone the sectors read closeness 0, so an actor of which only their weights learn drives
+    # alone exactly as the one it started from, lap time included (README, deviation 15).
+    learn: str = flag("all", "what of the actor learns: all (default), or sectors (--traffic's "
+                      "default): only the first layer's weights of the 36 opponents sectors")
     updates_per_step: int = flag(3, "DDPG updates per step (default 3; the reference: 1)", 1)
     control_dt: float = flag(0.2, "s per action (default {control_dt}; TORCS robots: 0.02)")
     eval_every: int = 2             # episodes between the drives that choose actor_best.pt
@@ -300,6 +317,14 @@ def start_actor_from(agent, path):
     for mu in (agent.actor, agent.actor_target):
         mu.load_state_dict(weights)
 
+def learn_sectors_only(agent):
+    """Freezes mu but for the first layer's weights of the inputs read as closeness (the 36
+    sectors): Adam gets no gradient for the rest, so they stay as the actor it started from."""
+    for theta in agent.actor.parameters():
+        theta.requires_grad_(False)
+    first = agent.actor.net[0].weight.requires_grad_(True)
+    first.register_hook(lambda grad: grad * (agent.actor.near_scale > 0))
+
 def run_done(cfg, episode, env_steps):
     return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
 
@@ -345,6 +370,8 @@ def train(cfg, run_dir, track, resume=False):
             start_actor_from(agent, Path(cfg.init_actor))
         state = {"episode": 0, "env_steps": 0, "wall_s": 0.0, "best_score": None, "eval_rows": 0}
         rows, evals = [], []
+    if cfg.learn == "sectors":
+        learn_sectors_only(agent)
     print(f"run folder: {run_dir}" + f", resuming after episode {state['episode']}" * resume)
     stop, t0 = [], time.perf_counter() - state["wall_s"]
 
@@ -427,6 +454,12 @@ def parse_args(argv):
             ("contact_cost" in a and not a.get("traffic"), "--contact-cost needs --traffic"),
             ("headway_cost" in a and not a.get("traffic"), "--headway-cost needs --traffic"),
             ("traffic_share" in a and not a.get("traffic"), "--traffic-share needs --traffic"),
+            (a.get("learn", "all") not in ("all", "sectors"), "--learn: all or sectors"),
+            (a.get("learn") == "sectors" and not a.get("traffic"),
+             "--learn sectors needs --traffic"),
+            ("init_actor" in a and not a["init_actor"] and a.get("learn", "sectors") == "sectors"
+             and a.get("traffic"), "--learn sectors needs an --init-actor (default "
+             f"{PAPER_ACTOR}); --learn all starts from random weights"),
             (not 0 < a.get("traffic_share", 1) <= 1,
              f"--traffic-share must be in (0, 1], got {a.get('traffic_share')}"),
             (not 4 <= len(skills) <= 39 or set(skills) - set(SKILL_NAMES), f"--opponents: 4 to "
@@ -437,16 +470,26 @@ def parse_args(argv):
             p.error(message)
     if a.get("traffic"):        # its selection drives simulate 10 cars: less often
         a.update(mode="compete", eval_every=10)
+        a.setdefault("learn", "sectors")
     if "episodes" in a:
         a.setdefault("min_steps", 0)              # an explicit --episodes N means N episodes
+    sectors = a.get("learn") == "sectors"
+    if sectors:                 # --traffic's recipe: every episode among cars, shorter
+        a.setdefault("init_actor", PAPER_ACTOR)
+        a.setdefault("traffic_share", 1.0)
+        a.setdefault("min_steps", SECTORS_STEPS)
+        a.setdefault("total_steps", SECTORS_STEPS)
     if a.get("traffic"):        # driving among cars takes longer to learn than driving alone
         a.setdefault("min_steps", TRAFFIC_MIN_STEPS)
-    if "ddpg" in a:
+    base = {**defaults["ddpg"], **(SECTORS_DDPG if sectors else {})}
+    if sectors and "ddpg" not in a:
+        a["ddpg"] = base
+    elif "ddpg" in a:
         try:
             pairs = dict(kv.split("=", 1) for kv in a["ddpg"])
             # VALUE is JSON, except for the fields that hold words (noise=gaussian)
-            a["ddpg"] = {**defaults["ddpg"], **{k: v if isinstance(getattr(DDPGConfig(), k, 0), str)
-                                                else json.loads(v) for k, v in pairs.items()}}
+            a["ddpg"] = {**base, **{k: v if isinstance(getattr(DDPGConfig(), k, 0), str)
+                                    else json.loads(v) for k, v in pairs.items()}}
             if {"seed", "device"} & set(pairs):
                 raise ValueError("seed and device are train.py's own --seed and --device")
             DDPGConfig(**a["ddpg"])

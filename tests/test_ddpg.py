@@ -593,6 +593,23 @@ def test_near_scale_reads_inputs_as_closeness_in_both_networks_and_travels_with_
         tiny_agent(near_scale=[0.0, -1.0, 0.0])
 
 
+def test_blind_steer_steers_as_if_no_car_were_near_and_travels_with_files(tmp_path):
+    scale = np.array([0.0, 4.0, 4.0])     # the last two read as closeness: none from 0.25 on
+    agent = tiny_agent(near_scale=scale, blind_steer=True)
+    sighted = tiny_agent(near_scale=scale)         # the same seed: the same weights
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        obs = rng.uniform(0.0, 0.2, 3).astype(np.float32)     # cars near in both inputs
+        no_car = np.array([obs[0], 1.0, 1.0], np.float32)
+        a, seen = agent.act(obs), sighted.act(obs)
+        assert a[0] == sighted.act(no_car)[0] and a[0] != seen[0]   # steer: the road alone
+        np.testing.assert_array_equal(a[1:], seen[1:])              # the pedal: the cars too
+    agent.save_actor(tmp_path / "actor.pt")
+    back = DDPG.load_actor(tmp_path / "actor.pt")
+    assert back.actor.blind_steer
+    np.testing.assert_array_equal(back.act(obs), agent.act(obs))
+
+
 def test_a_float64_action_space_survives_the_round_trip(tmp_path):
     space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
     agent = tiny_agent(space)

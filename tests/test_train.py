@@ -3,6 +3,7 @@
 End-to-end runs are tiny (40-step episodes, small networks) and take a second or two each."""
 import copy
 import csv
+import dataclasses
 import json
 import os
 import re
@@ -160,7 +161,7 @@ def test_default_run_keeps_its_step_floor(tmp_path):
     assert train.TrainConfig().min_steps == 20_000 and train.TrainConfig().episodes == 200
     assert train.parse_args(["--episodes", "2"])["min_steps"] == 0
     assert train.parse_args(["--episodes", "2", "--min-steps", "9"])["min_steps"] == 9
-    assert train.parse_args(["--traffic"])["min_steps"] == train.TRAFFIC_MIN_STEPS
+    assert train.parse_args(["--traffic", "--learn", "all"])["min_steps"] == train.TRAFFIC_MIN_STEPS
     assert train.parse_args(["--traffic", "--episodes", "2"])["min_steps"] == 0
     cfg = train.TrainConfig()
     assert not train.run_done(cfg, 200, 19_999) and train.run_done(cfg, 200, 20_000)
@@ -321,6 +322,9 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--traffic", "--headway-cost", "-1"], "--headway-cost must be at"),
                           (["--traffic-share", "0.5"], "--traffic-share needs --traffic"),
                           (["--traffic", "--traffic-share", "0"], "--traffic-share must be in"),
+                          (["--learn", "sectors"], "--learn sectors needs --traffic"),
+                          (["--traffic", "--learn", "some"], "--learn: all or sectors"),
+                          (["--traffic", "--init-actor", ""], "--learn sectors needs an --init"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -363,7 +367,8 @@ def test_eval_races_n_grids(tiny, tmp_path):
 
 def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(tiny, tmp_path):
     # seed 5: its first episode among the cars, its second alone
-    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--contact-cost", "0.1", "--seed", "5",
+    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--learn", "all", "--contact-cost", "0.1",
+                       "--seed", "5",
                        "--headway-cost", "0.5")
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["traffic"] and cfg["mode"] == "compete" and cfg["contact_cost"] == 0.1
@@ -445,3 +450,37 @@ def test_init_actor_starts_a_wider_actor_as_the_saved_one(tiny, tmp_path):
     with pytest.raises(SystemExit, match=r"--init-actor.*\(29 observations, layers .*\(32, 29\)"
                                          r".*cannot start one of 65 observations"):
         train.start_actor_from(DDPG(65, env.action_space), tiny / "actor_best.pt")
+
+
+def test_traffic_recipe_starts_from_the_paper_actor_and_only_the_sectors_weights_learn():
+    a = train.parse_args(["--traffic"])
+    assert a["learn"] == "sectors" and a["init_actor"] == train.PAPER_ACTOR
+    assert a["traffic_share"] == 1.0 and a["total_steps"] == a["min_steps"] == train.SECTORS_STEPS
+    assert a["ddpg"] == {**dataclasses.asdict(train.TrainConfig())["ddpg"], **train.SECTORS_DDPG}
+    mine = train.parse_args(["--traffic", "--ddpg", "actor_lr=0.001", "--traffic-share", "0.5"])
+    assert mine["ddpg"]["actor_lr"] == 0.001 and mine["ddpg"]["blind_steer"]
+    assert mine["traffic_share"] == 0.5
+    scratch = train.parse_args(["--traffic", "--learn", "all"])
+    assert "init_actor" not in scratch and "ddpg" not in scratch
+
+
+def test_learn_sectors_trains_the_sectors_weights_alone_also_after_a_resume(tiny, tmp_path):
+    saved = DDPG.load_actor(tiny / "actor_best.pt").actor.state_dict()
+    flags = ["--traffic", "--init-actor", str(tiny / "actor_best.pt"), "--seed", "6",
+             "--ddpg", "batch_size=8", "--ddpg", "critic_warmup_updates=0"]
+    run_dir = tiny_run(tmp_path, "frozen", *flags)
+    for actor_file in ("actor_last.pt", "actor_best.pt"):
+        mu = DDPG.load_actor(run_dir / actor_file).actor.state_dict()
+        for name, theta in saved.items():
+            kept = mu[name][:, :29] if name == "net.0.weight" else mu[name]
+            torch.testing.assert_close(kept, theta, rtol=0, atol=0)
+    last = DDPG.load_actor(run_dir / "actor_last.pt").actor.state_dict()["net.0.weight"]
+    assert last[:, 29:].abs().max() > 0        # the sectors' weights, 0 at the start, learnt
+    # resumed, the freeze holds: it is the run's config, not a step of its start
+    resumed = tmp_path / "resumed"
+    shutil.copytree(run_dir, resumed)
+    train.main(["--resume", str(resumed), "--episodes", "4"])
+    mu = DDPG.load_actor(resumed / "actor_last.pt").actor.state_dict()
+    torch.testing.assert_close(mu["net.0.weight"][:, :29], saved["net.0.weight"], rtol=0, atol=0)
+    torch.testing.assert_close(mu["net.4.weight"], saved["net.4.weight"], rtol=0, atol=0)
+    assert not torch.equal(mu["net.0.weight"][:, 29:], last[:, 29:])
