@@ -42,7 +42,7 @@ NEAR_M = 50.0                   # m: --traffic's networks read a car this far of
 # paper-faithful actor, its steering blind to the cars; the critic learns alone first, since
 # an untrained Q would steer mu anywhere; exploration narrow, about the actions of an actor
 # that already drives; and a step 10x smaller, as each sector's weight moves by about it at
-# every update (Adam), and on the grid 6-8 sectors read a car within NEAR_M at once.
+# every update (Adam), and on the grid many sectors read a car within NEAR_M at once.
 PAPER_ACTOR = "results/actor_aalborg.pt"
 SECTORS_STEPS = 40_000
 SECTORS_DDPG = {"blind_steer": True, "critic_warmup_updates": 15_000, "noise": "gaussian",

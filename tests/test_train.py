@@ -429,6 +429,7 @@ def test_the_committed_actors_race_as_their_files_say(tmp_path):
         # the sectors (distance / 200 m) read as closeness to 50 m: k = 200 / 50; or none
         scale = np.r_[np.zeros(29), np.full(wide - 29, 200.0 / 50.0)]
         np.testing.assert_array_equal(actor.near_scale.numpy(), scale)
+        assert actor.actor.blind_steer == (wide == 65)     # the traffic actor steers by the road
         out = tmp_path / name
         train.main(["--eval", str(results / name), "--mode", "compete", "--eval-max-steps", "5",
                     "--run-dir", str(out)])
