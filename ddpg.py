@@ -1,123 +1,56 @@
 """Deep Deterministic Policy Gradient, to read beside the paper's §3.1-3.2, Figure 2 and §4.1.
 
-    eq. 1      behaviour policy beta = mu(s) + noise       DDPG.act(explore=True)
-    eq. 2      stochastic policy gradient (log pi)         DDPG.update: why it has no term
-    eqs. 3-4   (off-policy) deterministic gradient         DDPG.update: the actor loss
-    eqs. 5-7   TD error delta; critic and actor steps      DDPG.update
-    eqs. 8-9   soft updates of the targets theta', w'      DDPG.update
-    Figure 2   actor (a) and critic (b)                    Actor, Critic
-    §4.1       hyperparameters                             DDPGConfig's defaults
+    eq. 1      a stochastic policy; our reading: beta = mu(s) + noise  DDPG.act(explore=True)
+    eq. 2      the stochastic gradient (log pi): no code, see           DDPG.update
+    eqs. 3-4   the (off-policy) deterministic gradient, sampled        DDPG.update: actor_loss
+    eqs. 5-7   the TD error delta; the critic's and the actor's steps  DDPG.update
+    eqs. 8-9   soft updates of the targets theta', w'                  DDPG.update
+    Figure 2   actor (a) and critic (b)                                Actor, Critic
+    §3.2       experience replay                                       ReplayBuffer
+    §4.1       hyperparameters                                         DDPGConfig's defaults
 """
 import copy
 import os
 import pickle
 from dataclasses import asdict, dataclass, replace
-from typing import NamedTuple, Optional, Tuple
+from typing import NamedTuple, Tuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
 
-# ------------------------------------------------------------------ configuration (§4.1) ----
-@dataclass
-class DDPGConfig:
-    """Every setting. Defaults: §4.1's, else the reference implementation's (DDPG-Keras-Torcs)."""
-    buffer_size: int = 100_000      # replay capacity, in transitions (§4.1)
-    gamma: float = 0.99             # discount in eq. 5 (not eq. 10's reward weight gamma)
-    actor_lr: float = 1e-4          # Adam's step size for theta, alpha_theta in eq. 7 (§4.1)
-    critic_lr: float = 1e-3         # Adam's step size for w, alpha_w in eq. 6 (§4.1)
-    batch_size: int = 32            # transitions per update (§4.1)
-    tau: float = 0.001              # soft target rate of eqs. 8-9, after every update (§4.1)
-    hidden1: int = 300              # first hidden layer of actor and critic (Figure 2)
-    hidden2: int = 600              # the actor's second layer; the critic's merge and third
-    final_init_std: float = 1e-4    # actor's last layer ~ N(0, std^2): heads start unsaturated
-    noise: str = "reference"        # "reference" (not OU! see ExplorationNoise) or "gaussian"
-    noise_mu: Optional[Tuple[float, ...]] = None     # "reference" noise, one value per action
-    noise_theta: Optional[Tuple[float, ...]] = None  # dim; None: the reference's table for
-    noise_sigma: Optional[Tuple[float, ...]] = None  # TORCS, generic values otherwise
-    gaussian_sigma: float = 0.1     # "gaussian": std as a fraction of each dim's half-range
-    epsilon_decay_steps: int = 100_000  # noise scale epsilon: 1 -> 0 linearly over these steps
-    critic_warmup_updates: int = 0  # updates of Q alone before mu's first (a warm-started mu)
-    blind_steer: bool = False       # mu's steering (action 0) reads each closeness as 0, no car
-    stochastic_brake: bool = False  # the reference author's TORCS variant: on brake_prob of
-    brake_prob: float = 0.1         # exploration steps the brake (action index 2) takes
-    brake_noise: Tuple[float, float, float] = (0.2, 1.0, 0.10)  # this (mu, theta, sigma)
-    seed: int = 0                   # seeds network init, noise and replay sampling
-    device: str = "cpu"             # torch device
-    num_threads: int = 0            # > 0: torch.set_num_threads (process-wide); 0: default
+# The reference's exploration (DDPG-Keras-Torcs), per action [steer, accel, brake]: the noise
+# pulls each action toward mu. The brake's mu is negative so that, clipped at 0, the brake
+# mostly rests: its author found the agent then rarely brakes, hence the stochastic brake.
+REFERENCE_MU, REFERENCE_THETA, REFERENCE_SIGMA = (0.0, 0.5, -0.1), (0.6, 1.0, 1.0), (0.3, 0.1, 0.05)
+STOCHASTIC_BRAKE = (0.2, 1.0, 0.10)     # the author's variant: the brake's (mu, theta, sigma)
 
-    def __post_init__(self):  # the values users get wrong (unknown names: a TypeError)
-        for name in ("buffer_size", "batch_size", "hidden1", "hidden2", "epsilon_decay_steps",
-                     "actor_lr", "critic_lr", "tau", "final_init_std", "gaussian_sigma"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"DDPGConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("gamma", "tau", "brake_prob"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"DDPGConfig.{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.noise not in ("reference", "gaussian"):
-            raise ValueError(f"DDPGConfig.noise: 'reference' or 'gaussian', not {self.noise!r}")
 
-# ------------------------------------------------------------------ networks (Figure 2) -----
-def near_scale_tensor(obs_dim, near_scale):
-    """k >= 0 per observation (default 0 for all): the networks take an observation x as it is
-    where k is 0, else as a closeness, max(0, 1 - k x). train.py --traffic gives the 36
-    opponents sectors (x: distance / 200, 1.0 for no car) k = 200 m / 50 m: 1 for a car touching
-    ours, 0 for one 50 m away or more, or none. Two reasons. A sector read raw sits at 1.0
-    whenever ours drives alone, and an input stuck at c acts as a second bias of its layer, c
-    times a weight: Adam moves each such weight about lr per step, so 36 of them move the bias
-    ~37x as fast; as a closeness it reads 0 there. And read raw, a car 40 m behind moves a
-    sector as much as a car 10 m ahead does; as a closeness it adds nothing, and the actor can
-    drive as it learnt to alone until a car comes near (README, "Beyond the paper: racing in
-    traffic")."""
-    scale = torch.zeros(obs_dim) if near_scale is None else torch.as_tensor(near_scale).float()
-    if scale.shape != (obs_dim,):
-        raise ValueError(f"near_scale: needs {obs_dim} values, one per observation, got "
-                         f"{tuple(scale.shape)}")
-    if (scale < 0).any():
-        raise ValueError(f"near_scale: needs values >= 0, got {scale.min().item()}")
-    return scale
-
-def network_input(obs, near_scale):
-    """What both networks read: each observation as it is, or as a closeness."""
-    return torch.where(near_scale > 0, torch.relu(1.0 - near_scale * obs), obs)
-
+# ------------------------------------------------------------- networks (Figure 2, §3.2) ----
 class Actor(nn.Module):
-    """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> z per action dimension, then a tanh
-    head for steering ([-h, h]) and sigmoid heads for throttle, brake ([low, high] = [0, 1])."""
-    def __init__(self, obs_dim, low, high, hidden1=300, hidden2=600, final_init_std=1e-4,
-                 near_scale=None, blind_steer=False):
+    """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> one z per action; steering (index
+    0) through tanh into [-1, 1], acceleration and brake (1, 2) through sigmoid into [0, 1]. The
+    order is the reference's; the paper lists acceleration, brake, steering."""
+    def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600, final_init_std=1e-4):
         super().__init__()
-        self.blind_steer = blind_steer
-        self.register_buffer("near_scale", near_scale_tensor(obs_dim, near_scale),
-                             persistent=False)
         self.net = nn.Sequential(nn.Linear(obs_dim, hidden1), nn.ReLU(),
                                  nn.Linear(hidden1, hidden2), nn.ReLU(),
-                                 nn.Linear(hidden2, len(low)))
-        nn.init.normal_(self.net[-1].weight, 0.0, final_init_std)
+                                 nn.Linear(hidden2, act_dim))
+        nn.init.normal_(self.net[-1].weight, 0.0, final_init_std)  # heads start unsaturated
         nn.init.zeros_(self.net[-1].bias)
-        bounds = torch.tensor(np.stack([low, high]), dtype=torch.float32)
-        self.register_buffer("bounds", bounds, persistent=False)  # not trained, so not saved
 
     def forward(self, obs):
-        low, high = self.bounds
-        x = network_input(obs, self.near_scale)
-        z = self.net(x)
-        if self.blind_steer:    # the cars move the pedals, not the wheel (train.py --traffic)
-            z_road = self.net(torch.where(self.near_scale > 0, 0.0, x))
-            z = torch.cat((z_road[..., :1], z[..., 1:]), dim=-1)
-        tanh_head = high * torch.tanh(z)                           # steering
-        sigmoid_head = low + (high - low) * torch.sigmoid(z)       # throttle, brake
-        return torch.where(low == -high, tanh_head, sigmoid_head)
+        z = self.net(obs)
+        return torch.cat((torch.tanh(z)[..., :1], torch.sigmoid(z)[..., 1:]), dim=-1)
+
 
 class Critic(nn.Module):
     """Q_w(s, a), Figure 2b: obs -> 300 ReLU -> 600 linear; action -> 600 linear; their sum
     (the merge layer: the action enters at the second hidden layer) -> 600 ReLU -> one Q.
     One scalar, as in eqs. 3-7 (the reference's critic printed one per action dimension)."""
-    def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600, near_scale=None):
+    def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600):
         super().__init__()
-        self.register_buffer("near_scale", near_scale_tensor(obs_dim, near_scale),
-                             persistent=False)
         self.state_in = nn.Linear(obs_dim, hidden1)
         self.state_to_merge = nn.Linear(hidden1, hidden2)
         self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # 2 summed biases are 1
@@ -125,22 +58,29 @@ class Critic(nn.Module):
         self.q_out = nn.Linear(hidden2, 1)
 
     def forward(self, obs, action):
-        state = torch.relu(self.state_in(network_input(obs, self.near_scale)))
-        merge = self.state_to_merge(state) + self.action_to_merge(action)
+        merge = self.state_to_merge(torch.relu(self.state_in(obs))) + self.action_to_merge(action)
         # Pitfall: without the squeeze, (batch, 1) - (batch,) broadcasts delta to (batch, batch).
         return self.q_out(torch.relu(self.merged(merge))).squeeze(-1)
 
+
 # ------------------------------------------------------------------ replay buffer (§3.2) ----
-Batch = NamedTuple("Batch", [("obs", np.ndarray), ("action", np.ndarray), ("reward", np.ndarray),
-                             ("next_obs", np.ndarray), ("terminated", np.ndarray)])
+class Batch(NamedTuple):
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+
 
 class ReplayBuffer:
-    """A preallocated float32 ring of the last `capacity` transitions (s, a, r, s', terminated).
-    It stores `terminated`, never `truncated`: after a time limit eq. 5 must bootstrap from s'."""
+    """A ring of the last `capacity` transitions (s, a, r, s', terminated), float32. It stores
+    `terminated`, never `truncated`: after a time limit eq. 5 must still bootstrap from s'."""
     def __init__(self, obs_dim, act_dim, capacity, seed=0):
-        self.obs, self.next_obs = np.zeros((2, capacity, obs_dim), np.float32)
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, act_dim), np.float32)
-        self.reward, self.terminated = np.zeros((2, capacity), np.float32)
+        self.reward = np.zeros(capacity, np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.terminated = np.zeros(capacity, np.float32)
         self.capacity, self.ptr, self.size = capacity, 0, 0  # ptr: the next row to write
         self.rng = np.random.default_rng(seed)
 
@@ -155,31 +95,31 @@ class ReplayBuffer:
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size):
+        """batch_size rows, uniformly with replacement from those written so far."""
         if self.size == 0:
             raise ValueError("ReplayBuffer.sample: the buffer is empty; add transitions first")
-        # Uniform with replacement over the rows written so far: rows past `size` are zeros.
-        idx = self.rng.integers(0, self.size, size=batch_size)
-        return Batch(*(getattr(self, name)[idx] for name in Batch._fields))
+        i = self.rng.integers(0, self.size, size=batch_size)
+        return Batch(self.obs[i], self.action[i], self.reward[i], self.next_obs[i],
+                     self.terminated[i])
 
-# ------------------------------------------------------------------ exploration noise -------
+
+# -------------------------------------------------- exploration noise (the reference's) ----
 class ExplorationNoise:
-    """The behaviour policy's noise (eq. 1), before epsilon. "reference", the reference's: theta *
-    (mu - a) + sigma * N(0, 1) per action dimension, pulling the actor's a towards mu. Often called
-    Ornstein-Uhlenbeck noise, it is not OU: OU carries a state x from step to step (x += theta
-    (mu - x) + sigma N(0, 1)); this is drawn afresh each step from the current a, remembering
-    nothing. mu, theta, sigma: table TORCS, else the bounds' centre, 0.6, 0.3 x half-range.
-    "gaussian": gaussian_sigma x half-range x N(0, 1). Normals come before the brake's coin."""
-    TORCS = {"mu": (0.0, 0.5, -0.1), "theta": (0.60, 1.00, 1.00), "sigma": (0.30, 0.10, 0.05)}
+    """The behaviour policy's noise, before epsilon. "reference": theta (mu - a) + sigma N(0, 1)
+    per action, pulling the actor's a toward mu. Often called Ornstein-Uhlenbeck noise, it is
+    not: OU carries a state x from step to step (x += theta (mu - x) + sigma N(0, 1)); this is
+    drawn afresh each step from the current a, remembering nothing. "gaussian": gaussian_sigma x
+    half range x N(0, 1). The normals are drawn before the stochastic brake's coin."""
     def __init__(self, cfg, low, high, seed):
-        self.cfg, self.rng, half = cfg, np.random.default_rng(seed), (high - low) / 2
-        generic = {"mu": low + half, "theta": np.full_like(low, 0.6), "sigma": 0.3 * half}
-        table = self.TORCS if np.array_equal([low, high], [[-1, 0, 0], [1, 1, 1]]) else generic
-        for name in ("mu", "theta", "sigma"):
-            given = getattr(cfg, "noise_" + name)
-            setattr(self, name, np.array(table[name] if given is None else given, np.float64))
-            if getattr(self, name).shape != low.shape:
-                raise ValueError(f"DDPGConfig.noise_{name} needs {len(low)} values, got {given}")
-        self.gaussian_std = cfg.gaussian_sigma * half
+        self.cfg, self.rng, act_dim = cfg, np.random.default_rng(seed), len(low)
+        self.mu, self.theta, self.sigma = (np.array(v, np.float64) for v in
+                                           (cfg.noise_mu, cfg.noise_theta, cfg.noise_sigma))
+        for name, v in (("noise_mu", self.mu), ("noise_theta", self.theta),
+                        ("noise_sigma", self.sigma)):
+            if v.shape != (act_dim,):
+                raise ValueError(f"DDPGConfig.{name} needs {act_dim} values, one per action, "
+                                 f"got {tuple(v.tolist())}")
+        self.gaussian_std = cfg.gaussian_sigma * (high - low) / 2
 
     def __call__(self, a):
         z = self.rng.standard_normal(len(a))
@@ -187,38 +127,42 @@ class ExplorationNoise:
             return self.gaussian_std * z
         mu, theta, sigma = self.mu.copy(), self.theta.copy(), self.sigma.copy()
         if self.cfg.stochastic_brake and self.rng.random() < self.cfg.brake_prob:
-            mu[2], theta[2], sigma[2] = self.cfg.brake_noise
+            mu[2], theta[2], sigma[2] = STOCHASTIC_BRAKE
         return theta * (mu - a) + sigma * z
 
-# ------------------------------------------------------------------ the agent, acting -------
+
+# ----------------------------------------------------------------- the agent, acting (§3.2) ----
 class DDPG:
     """The actor mu, critic Q, their targets mu' and Q' (exact copies at first; the reference's
-    started from their own random weights), the replay buffer and the exploration noise."""
-    def __init__(self, obs_dim, action_space, config=None, near_scale=None, **overrides):
+    started from their own random weights), the replay buffer and the exploration noise.
+    The action space is Figure 2's: the first action in [-1, 1], the others in [0, 1]."""
+    def __init__(self, obs_dim, action_space, config=None, **overrides):
         cfg = self.config = replace(config or DDPGConfig(), **overrides)  # checks them again
         self.obs_dim, self.action_space = int(obs_dim), action_space
-        self.near_scale = near_scale_tensor(self.obs_dim, near_scale)
         self.low = action_space.low.astype(np.float64).ravel()
         self.high = action_space.high.astype(np.float64).ravel()
+        figure2 = np.r_[-1.0, np.zeros(self.low.size - 1)], np.ones(self.low.size)
+        if not (np.array_equal(self.low, figure2[0]) and np.array_equal(self.high, figure2[1])):
+            raise ValueError(f"DDPG: the actions must be in [-1, 1], then [0, 1] (Figure 2's "
+                             f"heads), got low {self.low}, high {self.high}; rescale them first "
+                             f"(gymnasium.wrappers.RescaleAction)")
         self.device = torch.device(cfg.device)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         noise_seed, buffer_seed = np.random.SeedSequence(cfg.seed).spawn(2)
         self.noise = ExplorationNoise(cfg, self.low, self.high, noise_seed)
-        self.buffer = ReplayBuffer(obs_dim, len(self.low), cfg.buffer_size, buffer_seed)
+        self.buffer = ReplayBuffer(obs_dim, self.low.size, cfg.buffer_size, buffer_seed)
         with torch.random.fork_rng(devices=[]):  # a seeded init that leaves torch's RNG alone
             torch.manual_seed(cfg.seed)
-            self.actor = Actor(obs_dim, self.low, self.high, cfg.hidden1, cfg.hidden2,
-                               cfg.final_init_std, self.near_scale, cfg.blind_steer
-                               ).to(self.device)
-            self.critic = Critic(obs_dim, len(self.low), cfg.hidden1, cfg.hidden2,
-                                 self.near_scale).to(self.device)
+            self.actor = Actor(obs_dim, self.low.size, cfg.hidden1, cfg.hidden2,
+                               cfg.final_init_std).to(self.device)
+            self.critic = Critic(obs_dim, self.low.size, cfg.hidden1, cfg.hidden2).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         fused = self.device.type in ("cpu", "cuda", "mps", "xpu")  # one kernel per Adam step
         self.actor_optim = torch.optim.Adam(self.actor.parameters(), cfg.actor_lr, fused=fused)
         self.critic_optim = torch.optim.Adam(self.critic.parameters(), cfg.critic_lr, fused=fused)
-        self.total_steps, self.updates = 0, 0  # total_steps: exploration steps, epsilon's clock
+        self.total_steps, self.updates = 0, 0  # total_steps: exploring steps, epsilon's clock
 
     @property
     def epsilon(self):
@@ -232,7 +176,8 @@ class DDPG:
         with torch.inference_mode():
             a = self.actor(torch.from_numpy(obs).to(self.device)[None])[0].double().cpu().numpy()
         if explore:
-            a = a + self.epsilon * self.noise(a)  # eq. 1: a ~ beta(a|s), mu(s) plus noise
+            # eq. 1 is a generic stochastic policy; our reading: beta(a|s) is mu(s) plus noise
+            a = a + self.epsilon * self.noise(a)  # eq. 1
             self.total_steps += 1
         a = np.clip(a, self.low, self.high)  # the noise may push a past the bounds
         return a.astype(self.action_space.dtype).reshape(self.action_space.shape)
@@ -257,15 +202,13 @@ class DDPG:
         self.critic_optim.step()  # eq. 6
         # eq. 2, E[grad_theta log pi(a|s) Q], has no counterpart: mu is deterministic, with no
         # likelihood to differentiate; the gradient reaches theta through Q and a = mu(s).
-        mu = self.actor(s)  # eq. 4: s from the buffer (s ~ p^beta), with no importance weights
-        # Autograd gives -mean grad_theta mu(s) grad_a Q(s, a)|a=mu(s), Q just updated by eq. 6:
-        actor_loss = -self.critic(s, mu).mean()  # eq. 3
-        if self.updates >= self.config.critic_warmup_updates:  # an untrained Q would steer mu
-            self.actor_optim.zero_grad()                        # anywhere: let it learn first
-            # Pitfall: a plain backward() would also add this loss's gradient into the critic's
-            # .grad; inputs= computes the actor's alone and leaves the critic's as eq. 6 left it.
-            actor_loss.backward(inputs=[p for p in self.actor.parameters() if p.requires_grad])
-            self.actor_optim.step()  # eq. 7: descending -Q climbs Q
+        # The mean over buffer states (s ~ p^beta, no importance weights) of -Q(s, mu(s)):
+        # autograd gives -mean grad_theta mu(s) grad_a Q(s, a)|a=mu(s), the sample form.
+        mu = self.actor(s)
+        actor_loss = -self.critic(s, mu).mean()  # eqs. 3-4
+        self.actor_optim.zero_grad()
+        actor_loss.backward()  # also fills the critic's .grad, which eq. 6 zeroes before use
+        self.actor_optim.step()  # eq. 7: descending -Q climbs Q
         with torch.no_grad():  # p_targ.lerp_(p, tau) = tau p + (1 - tau) p_targ, in place
             for theta_targ, theta in zip(self.actor_target.parameters(), self.actor.parameters()):
                 theta_targ.lerp_(theta, tau)  # eq. 8: theta' = tau theta + (1 - tau) theta'
@@ -280,15 +223,13 @@ class DDPG:
     PARTS = {CHECKPOINT: ("actor", "critic", "actor_target", "critic_target", "actor_optim",
                           "critic_optim"), ACTOR_FILE: ("actor",)}  # the state_dicts they hold
 
-    def save(self, path, include_buffer=True):
-        """Everything an exact resume needs; the buffer's rows too unless include_buffer=False."""
-        state = {"steps": (self.total_steps, self.updates),
-                 "rng": self.noise.rng.bit_generator.state}
-        if include_buffer:
-            b = self.buffer
-            state["buffer"] = {k: torch.from_numpy(getattr(b, k)[:b.size]) for k in Batch._fields}
-            state["buffer"].update(ptr=b.ptr, rng=b.rng.bit_generator.state)
-        self._write(path, self.CHECKPOINT, state)
+    def save(self, path):
+        """Everything an exact resume needs, the replay buffer's rows included."""
+        b = self.buffer
+        buffer = {k: torch.from_numpy(getattr(b, k)[:b.size]) for k in Batch._fields}
+        self._write(path, self.CHECKPOINT, {
+            "steps": (self.total_steps, self.updates), "rng": self.noise.rng.bit_generator.state,
+            "buffer": {**buffer, "ptr": b.ptr, "rng": b.rng.bit_generator.state}})
 
     def save_actor(self, path):
         """A small file to ship a policy: config, obs_dim, bounds and the actor's weights."""
@@ -308,35 +249,87 @@ class DDPG:
         space = self.action_space
         state.update({name: getattr(self, name).state_dict() for name in self.PARTS[fmt]},
                      format=fmt, config=asdict(self.config), obs_dim=self.obs_dim,
-                     near_scale=self.near_scale,
                      bounds=torch.tensor(np.stack([space.low, space.high])))
         torch.save(state, f"{path}.tmp")
         os.replace(f"{path}.tmp", path)  # one atomic step: a crash mid-write leaves the old file
 
-    @classmethod
-    def _read(cls, path, fmt):
+    @staticmethod
+    def read_file(path, fmt):
+        """The dict a file of format fmt holds; a clear error for a missing or corrupt one."""
         if not os.path.isfile(path):
             raise FileNotFoundError(f"{path}: no such file")
         try:  # weights_only: tensors and plain containers only, never arbitrary pickled code
             state = torch.load(path, map_location="cpu", weights_only=True)
-            found = state.get("format") if isinstance(state, dict) else type(state).__name__
-            if found != fmt:
-                raise ValueError(f"expected a {fmt!r} file, found {found!r}")
-            low, high = state["bounds"].numpy()
-            agent = cls(state["obs_dim"], gym.spaces.Box(low, high, dtype=low.dtype),
-                        DDPGConfig(**state["config"]), state.get("near_scale"))  # none: 0
-            for name in cls.PARTS[fmt]:
-                getattr(agent, name).load_state_dict(state[name])
-            if fmt == cls.CHECKPOINT:
-                agent.total_steps, agent.updates = state["steps"]
-                agent.noise.rng.bit_generator.state = state["rng"]
-            if "buffer" in state:
-                b, saved = agent.buffer, state["buffer"]
+        except Exception as e:  # truncated, corrupt, or not torch's at all
+            why = "not tensors torch.save wrote" if isinstance(e, pickle.UnpicklingError) else e
+            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {why}") from e
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        if found != fmt:
+            raise ValueError(f"{path}: expected a {fmt!r} file, found {found!r}")
+        return state
+
+    def restore(self, path, fmt=CHECKPOINT, state=None):
+        """Loads into this agent what a file of format fmt holds (an agent built alike)."""
+        state = state or self.read_file(path, fmt)
+        try:
+            for name in self.PARTS[fmt]:
+                getattr(self, name).load_state_dict(state[name])
+            if fmt == self.CHECKPOINT:
+                self.total_steps, self.updates = state["steps"]
+                self.noise.rng.bit_generator.state = state["rng"]
+                b, saved = self.buffer, state["buffer"]
                 b.size, b.ptr = len(saved["reward"]), saved["ptr"]
                 b.rng.bit_generator.state = saved["rng"]
                 for k in Batch._fields:
                     getattr(b, k)[:b.size] = saved[k].numpy()
-        except Exception as e:  # truncated, corrupt, of another kind or for another agent
-            why = "not tensors torch.save wrote" if isinstance(e, pickle.UnpicklingError) else e
-            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {why}") from e
-        return agent
+        except Exception as e:  # for another agent, or cut short
+            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
+        return self
+
+    @classmethod
+    def _read(cls, path, fmt):
+        state = cls.read_file(path, fmt)
+        try:
+            low, high = state["bounds"].numpy()
+            agent = cls(state["obs_dim"], gym.spaces.Box(low, high, dtype=low.dtype),
+                        DDPGConfig(**state["config"]))
+        except Exception as e:  # of another kind or for another agent
+            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
+        return agent.restore(path, fmt, state)
+
+
+# ------------------------------------------------------------------ configuration (§4.1) ----
+@dataclass
+class DDPGConfig:
+    """Every setting. Defaults: §4.1's, else the reference implementation's (DDPG-Keras-Torcs)."""
+    buffer_size: int = 100_000      # replay capacity, in transitions (§4.1)
+    gamma: float = 0.99             # discount in eq. 5 (not eq. 10's reward weight gamma)
+    actor_lr: float = 1e-4          # Adam's step size for theta, alpha_theta in eq. 7 (§4.1)
+    critic_lr: float = 1e-3         # Adam's step size for w, alpha_w in eq. 6 (§4.1)
+    batch_size: int = 32            # transitions per update (§4.1)
+    tau: float = 0.001              # soft target rate of eqs. 8-9, after every update (§4.1)
+    hidden1: int = 300              # the first hidden layer of both networks (the reference's;
+    hidden2: int = 600              # Figure 2 is an empty image), and the second
+    final_init_std: float = 1e-4    # actor's last layer ~ N(0, std^2), the reference's
+    noise: str = "reference"        # "reference" (see ExplorationNoise) or "gaussian"
+    noise_mu: Tuple[float, ...] = REFERENCE_MU          # "reference": one value per action
+    noise_theta: Tuple[float, ...] = REFERENCE_THETA
+    noise_sigma: Tuple[float, ...] = REFERENCE_SIGMA
+    gaussian_sigma: float = 0.1     # "gaussian": std as a fraction of each action's half range
+    epsilon_decay_steps: int = 100_000  # noise scale epsilon: 1 -> 0 linearly (the reference)
+    stochastic_brake: bool = False  # on brake_prob of the exploring steps the brake takes
+    brake_prob: float = 0.1         # STOCHASTIC_BRAKE's noise (the reference author's variant)
+    seed: int = 0                   # seeds network init, noise and replay sampling
+    device: str = "cpu"             # torch device
+    num_threads: int = 0            # > 0: torch.set_num_threads (process-wide); 0: torch's
+
+    def __post_init__(self):  # the values users get wrong (unknown names: a TypeError)
+        for name in ("buffer_size", "batch_size", "hidden1", "hidden2", "epsilon_decay_steps",
+                     "actor_lr", "critic_lr", "tau", "final_init_std", "gaussian_sigma"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"DDPGConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("gamma", "tau", "brake_prob"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"DDPGConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.noise not in ("reference", "gaussian"):
+            raise ValueError(f"DDPGConfig.noise: 'reference' or 'gaussian', not {self.noise!r}")

@@ -1,16 +1,17 @@
 """§4.2's figures, drawn from train.py's run folders, and the measured checks of its claims.
 
-    python plot.py [RUN_DIR ...]    # default: the newest folder in runs/, else the one in results/
-
-writes into the (first) run folder, with no display needed:
-    fig5_training.png  Figure 5, "Model performance in episodes": the paper's three rows of
-                       training curves, one line per RUN_DIR (seed)
-    fig3_track.png     Figure 3: Aalborg, the greedy lap coloured by speed; speed, throttle and
-                       brake along it against the track's curvature
+python plot.py [RUN_DIR ...] [--out DIR]; RUN_DIR: the newest runs/*/, else results/seed*; Figure
+5 draws each, the rest the first. Into RUN_DIR if under runs/, else into runs/plots/<its name>/
+(committed files stay as committed), or into --out DIR, it writes:
+    fig3_track.png     Figure 3 (ours; the paper's is four screenshots): the fastest greedy lap
+                       coloured by speed on the map; its speed and pedals against the corners
     fig4_overtake.png  Figure 4: 12 frames of our car (blue) passing a competitor (orange)
+    fig5_training.png  Figure 5, "Model performance in episodes": the paper's rows (mean speed,
+                       total distance, var. of the distance from the centre) beside reward per
+                       step, total reward and steps; one line per RUN_DIR (seed)
     race.gif           the race from 5th, following our car
-and prints the measured checks of §4.2's claims: does the car lift off before corners, does it
-brake with the throttle still open, where do its overtakes happen.
+and prints §4.2's claims, measured: lift-off before corners, where the overtakes that held
+were (in all, and after our first lap: the first lap's are mostly passes off the grid).
 """
 import argparse
 import csv
@@ -19,270 +20,198 @@ import sys
 from pathlib import Path
 
 import matplotlib
-
 matplotlib.use("Agg")  # files only: no display needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from torcs_env import CAR_LENGTH, CAR_WIDTH  # noqa: E402
-from train import TrainConfig, load_track  # noqa: E402
+from torcs_env import CAR_LENGTH, CAR_WIDTH, load_track  # noqa: E402
 
+RUNS = Path("runs")            # train.py's run folders, relative to where it runs, as train.py's
+RESULTS = Path(__file__).resolve().parent / "results"
+CONFIG_KEYS = ("track", "control_dt", "overtake_hold_s", "seed")   # all the figures need
 OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.6"
 CORNER_RADIUS_M = 100.0  # corners: arcs tighter than this (Aalborg's are 12-67 m, its bends 123+)
 BEFORE_M, AFTER_M = 60.0, 100.0  # "before a corner": its last 60 m; "after": 100 m past its exit
-PANELS = [("mean_speed_kmh", "(top) mean speed (km/h)"),      # Figure 5's rows, the paper's
-          ("mean_step_reward", "mean reward per step (eq. 10, m/s)"),
-          ("distance_m", "(mid) total distance (m)"), ("total_reward", "total reward (m/s·steps)"),
+PANELS = (("mean_speed_kmh", "(top) mean speed (km/h)"), ("mean_step_reward", "reward per step"),
+          ("distance_m", "(mid) total distance (m)"), ("total_reward", "total reward"),
           ("var_dist_from_center_m2", "(bottom) var. dist. from centre (m$^2$)"),
-          ("steps", "episode length (steps)")]
+          ("steps", "episode length (steps)"))        # Figure 5, row by row
 
 # -------- Reading a run folder -------------------------------------------------------------------
 def read_table(path):
-    """A CSV file as columns: float arrays where every value parses, else strings."""
-    def column(values):
-        try:
-            return np.array([float(v) if v else np.nan for v in values])
-        except ValueError:
-            return np.array(values)
+    """A CSV file as columns: floats (empty: nan) where every value is a number, else strings."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    return {k: column([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+    columns = {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+    for k, values in columns.items():
+        try:
+            columns[k] = np.array([float(v) if v else np.nan for v in values])
+        except ValueError:
+            pass                                   # a column of words: end_reason, mode
+    return columns
 
 def read_run(run_dir):
-    """What a run folder holds: its config, episodes and evals (None in an --eval folder) and
-    the final evaluation's drives (None until the run has ended)."""
-    if not (run_dir / "config.json").is_file():
-        raise SystemExit(f"{run_dir}: no config.json; not a train.py run folder")
+    """A run folder's config (CONFIG_KEYS; old folders' other keys are ignored), its episodes
+    (None in an --eval folder) and final drives (None until the run has ended)."""
+    path = run_dir / "config.json"
     try:
-        cfg = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
-    except (TypeError, ValueError) as e:
-        raise SystemExit(f"{run_dir / 'config.json'}: not a train.py config ({e})")
-    run = {"dir": run_dir, "cfg": cfg}
-    for name in ("episodes", "evals"):
-        path = run_dir / f"{name}.csv"
-        run[name] = read_table(path) if path.is_file() else None
-    needed = {"episode", "end_reason", "epsilon"} | {col for col, _ in PANELS}
-    if run["episodes"] is not None and (missing := needed - set(run["episodes"])):
-        raise SystemExit(f"{run_dir / 'episodes.csv'}: no episodes, or not train.py's (no "
-                         f"{', '.join(sorted(missing))})")
+        cfg = json.loads(path.read_text())
+        run = {"dir": run_dir, "cfg": {k: cfg[k] for k in CONFIG_KEYS}}
+    except (OSError, ValueError, KeyError, TypeError) as e:  # no file, no JSON, no such key
+        raise SystemExit(f"{path}: no train.py run folder's config ({type(e).__name__}: {e})")
+    path = run_dir / "episodes.csv"
+    episodes = run["episodes"] = read_table(path) if path.is_file() else None
+    if episodes is not None and (missing := {c for c, _ in PANELS} - set(episodes)):
+        raise SystemExit(f"{path}: not train.py's episodes (no {', '.join(sorted(missing))})")
     for name in ("alone", "race"):
         path = run_dir / f"eval_{name}.npz"
         run[name] = dict(np.load(path)) if path.is_file() else None
     return run
+# -------- Corners, and Figure 3 (ours): the greedy lap -------------------------------------------
+def in_corner(track, s):
+    return np.abs(track.curvature_at(s)) > 1 / CORNER_RADIUS_M
 
-# -------- Figure 5: training curves --------------------------------------------------------------
-
-def fig5_training(runs, track, out):
-    """One line per run; dashed: the first episode the one-lap bound ended (from there it caps
-    distance, reward and steps), dotted: where epsilon reaches 0; on the distance panel the
-    greedy selection drives of evals.csv."""
-    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
-    for i, run in enumerate(runs):
-        ep, ev, color, seed = run["episodes"], run["evals"], f"C{i}", f"seed {run['cfg'].seed}"
-        marks = [(ep["episode"][ep["end_reason"] == "max_laps"][:1], "--", "first episode the "
-                  "lap bound ended"), (ep["episode"][ep["epsilon"] <= 0][:1], ":", "epsilon is 0")]
-        for ax, (col, ylabel) in zip(axes.flat, PANELS):
-            ax.plot(ep["episode"], ep[col], color=color, lw=0.8, label=seed)
-            for x, style, what in marks:
-                for x in x:
-                    ax.axvline(x, color=color, ls=style, lw=1.2, label=f"{seed}: {what} ({x:.0f})")
-            ax.set_ylabel(ylabel)
-        if ev:
-            axes[1, 0].scatter(ev["episode"], ev["distance_m"], s=8, marker="x", color=color,
-                               alpha=0.5, label=f"{seed}: greedy selection drives (evals.csv)")
-    axes[1, 0].axhline(track.length, color="0.4", lw=0.6, label=f"one lap ({track.length:.0f} m)")
-    for ax in axes[2]:
-        ax.set_xlabel("training episode")
-    handles, labels = axes[1, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
-    cfg = runs[0]["cfg"]
-    among = ("training mode" if not cfg.traffic else "among cars" if cfg.traffic_share == 1
-             else "among cars and alone")
-    fig.suptitle(f"Figure 5: Model performance in episodes ({among}, {track.name})")
-    fig.tight_layout(rect=(0, 0.01 + 0.018 * -(-len(labels) // 3), 1, 0.97))
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-
-# -------- Figure 3: the track and the greedy lap -------------------------------------------------
 def corners(track):
-    """Arc lengths (m) on a 1 m grid, whether each is in a corner, and the corners' entries and
-    exits."""
+    """(entries, exits): the arc lengths (m, on a 1 m grid) where the corners begin and end."""
     s = np.arange(0.0, track.length, 1.0)
-    tight = np.abs(track.curvature_at(s)) > 1 / CORNER_RADIUS_M
-    return s, tight, s[tight & ~np.roll(tight, 1)], s[~tight & np.roll(tight, 1)]
+    tight = in_corner(track, s)
+    return s[tight & ~np.roll(tight, 1)], s[~tight & np.roll(tight, 1)]
+
+def distance_to_next(s, marks, length):
+    """For each arc length s (array), how far on along the track the next of marks is."""
+    return np.min([(m - s) % length for m in marks] + [np.full_like(s, np.inf)], axis=0)
+
+def distance_since_last(s, marks, length):
+    """For each arc length s (array), how far back along the track the last of marks is."""
+    return np.min([(s - m) % length for m in marks] + [np.full_like(s, np.inf)], axis=0)
+
+def fastest_lap(lap):
+    """The finished lap (0: the first) of the fewest steps, None if none. lap[t] counts the laps
+    done at step t: lap j is the steps where lap == j, the last value's a lap under way."""
+    finished = range(int(lap.max()))
+    return min(finished, key=lambda j: np.count_nonzero(lap == j)) if finished else None
 
 def draw_track(ax, track):
     for edge in (track.left, track.right):
         ax.plot(*np.vstack([edge, edge[:1]]).T, color="0.3", lw=0.8)
     ax.set_aspect("equal")
 
-def fig3_track(track, alone, out):
-    """The map, with start line and direction, and the final evaluation's fastest greedy lap
-    coloured by speed; below it speed, throttle and brake along that lap, against curvature."""
+def fig3_track(track, alone):
+    """Figure 3 (ours, not the paper's four screenshots): the map, where the line is and the
+    final evaluation's fastest greedy lap coloured by speed; below, that lap's pedals and speed
+    along the track, the corners grey and the BEFORE_M before them gold."""
     fig = plt.figure(figsize=(10, 12))
     ax = fig.add_axes([0.08, 0.43, 0.8, 0.52])
     draw_track(ax, track)
     x0, y0, h0 = track.point_at(0.0)
-    n = np.array([-np.sin(h0), np.cos(h0)]) * track.width / 2
-    ax.plot([x0 - n[0], x0 + n[0]], [y0 - n[1], y0 + n[1]], "k", lw=3)
     ax.annotate("start", xy=(x0 + 80 * np.cos(h0), y0 + 80 * np.sin(h0)), xytext=(x0, y0 - 40),
-                arrowprops=dict(arrowstyle="->", lw=2), ha="center")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    laps = int(alone["lap"].max())
-    if laps:                            # the fastest lap: the fewest steps
-        k = 1 + int(np.argmin([np.sum(alone["lap"] == j) for j in range(laps)]))
-        lap, which = alone["lap"] == k - 1, (f"greedy lap {k} of {laps} (the fastest) of the "
-                                             f"final evaluation, from the start line at rest")
-    else:
-        lap, which = alone["lap"] == 0, "the final evaluation's greedy drive (it laps no lap)"
-    ax.set_title(f"Figure 3: {track.name}, {track.length:.0f} m\n{which}")
-    pose, v, a, s = (alone[key][lap] for key in ("pose", "speedX", "action", "distFromStart"))
-    sc = ax.scatter(pose[:, 0], pose[:, 1], c=v, s=6, cmap="viridis", zorder=3)
-    fig.colorbar(sc, ax=ax, shrink=0.7, label="speed (km/h)")
-    grid, tight, entries, _ = corners(track)
-    speed_ax = fig.add_axes([0.08, 0.23, 0.78, 0.14])
-    pedal_ax = fig.add_axes([0.08, 0.05, 0.78, 0.14], sharex=speed_ax)
-    speed_ax.plot(s, v, color="tab:blue", label="speed")
-    speed_ax.set_ylabel("speed (km/h)")
-    kappa = speed_ax.twinx()
-    kappa.fill_between(grid, 0, np.abs(track.curvature_at(grid)), color="0.85", label="|curvature|")
-    kappa.set_ylabel("|curvature| (1/m)")
-    speed_ax.set_zorder(kappa.get_zorder() + 1)
-    speed_ax.patch.set_visible(False)
-    pedal_ax.plot(s, a[:, 1], color="tab:green", lw=0.9, label="throttle")
-    pedal_ax.plot(s, a[:, 2], color="tab:red", lw=0.9, label="brake")
-    pedal_ax.fill_between(grid, 0, 1.05 * tight, color="0.88", step="mid",
-                          label=f"corner (R < {CORNER_RADIUS_M:.0f} m)")
-    for i, e in enumerate(entries):
-        pedal_ax.axvspan(e - BEFORE_M, e, color="gold", alpha=0.35, lw=0,
-                         label=None if i else f"{BEFORE_M:.0f} m before a corner")
-    pedal_ax.set_ylabel("pedal (0-1)")
-    pedal_ax.set_xlabel("distance from the start line (m)")
-    pedal_ax.set_xlim(0, track.length)
-    for panel, twin in ((speed_ax, kappa), (pedal_ax, None)):
-        handles = [h for axis in (panel, twin) if axis for h in axis.get_legend_handles_labels()[0]]
-        panel.legend(handles=handles, loc="lower left", bbox_to_anchor=(0, 1), ncol=4,
-                     fontsize=8, frameon=False)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-
+                arrowprops=dict(arrowstyle="->", lw=2), ha="center")   # from the line onwards
+    best = fastest_lap(alone["lap"])
+    drive = alone["lap"] == (0 if best is None else best)    # no lap finished: all of lap 0
+    which = "no lap finished" if best is None else f"lap {best + 1}, the fastest"
+    ax.set_title(f"Figure 3 (ours): {track.name}, {track.length:.0f} m\nthe final evaluation's "
+                 f"greedy drive from the line at rest: {which}")
+    pose, v, a, s = (alone[key][drive] for key in ("pose", "speedX", "action", "distFromStart"))
+    fig.colorbar(ax.scatter(pose[:, 0], pose[:, 1], c=v, s=6, cmap="viridis", zorder=3), ax=ax,
+                 shrink=0.7, label="speed (km/h)")
+    pedals = fig.add_axes([0.08, 0.05, 0.78, 0.3])
+    grid = np.arange(0.0, track.length, 1.0)
+    pedals.fill_between(grid, 0, 1.05 * in_corner(track, grid), color="0.88", step="mid", lw=0,
+                        label=f"corner (R < {CORNER_RADIUS_M:.0f} m)")
+    for i, entry in enumerate(corners(track)[0]):
+        pedals.axvspan(entry - BEFORE_M, entry, color="gold", alpha=0.35, lw=0,
+                       label=None if i else f"{BEFORE_M:.0f} m before a corner")
+    pedals.plot(s, a[:, 1], color="tab:green", lw=0.9, label="throttle")
+    pedals.plot(s, a[:, 2], color="tab:red", lw=0.9, label="brake")
+    pedals.set(ylabel="pedal (0-1)", xlabel="distance from the start line (m)",
+               xlim=(0, track.length))
+    pedals.legend(loc="lower left", bbox_to_anchor=(0, 1), ncol=4, fontsize=8, frameon=False)
+    speed = pedals.twinx()                   # on the right: the speed, in our car's blue
+    speed.plot(s, v, color=OURS)
+    speed.set_ylabel("speed (km/h), blue")
+    return fig
 # -------- §4.2's claims, measured on the recorded drives -----------------------------------------
+def overtake_places(track, s):
+    """How many of the arc lengths s lie in a corner, within AFTER_M after one, elsewhere."""
+    corner = in_corner(track, s)
+    after = ~corner & (distance_since_last(s, corners(track)[1], track.length) < AFTER_M)
+    return {"in_corner": int(corner.sum()), "after_corner": int(after.sum()),
+            "elsewhere": int((~corner & ~after).sum())}
+
 def claims(track, alone, race):
-    """Throttle and brake in the 60 m before each corner against the straights; the share of
-    braking steps (brake > 0.1) with the throttle still open (> 0.1); where the overtakes that
-    held happened: in a corner, within 100 m after one, or elsewhere."""
-    grid, tight, entries, exits = corners(track)
+    """Mean throttle and brake in the BEFORE_M before corners and on straights (no curvature, not
+    before a corner); where the overtakes that held happened, in all and after our first lap."""
     out = {}
     if alone is not None:
-        s, a = alone["distFromStart"], alone["action"]
-        at = np.searchsorted(grid, s % track.length, side="right") - 1
-        to_corner = np.min((entries[None] - s[:, None]) % track.length, axis=1, initial=np.inf)
-        before = to_corner < BEFORE_M
-        straight = (np.abs(track.curvature_at(s)) == 0) & ~before & ~tight[at]
-        braking = a[:, 2] > 0.1
-        mean = lambda x: float(x.mean()) if x.size else np.nan   # noqa: E731 (no steps: nan)
+        s, a = alone["distFromStart"] % track.length, alone["action"]
+        to_corner = distance_to_next(s, corners(track)[0], track.length)   # to the next entry
+        before = ~in_corner(track, s) & (to_corner < BEFORE_M)
+        straight = (track.curvature_at(s) == 0) & ~before
         for name, i in (("throttle", 1), ("brake", 2)):
-            out[f"{name}_before_corners"] = mean(a[before & ~tight[at], i])
-            out[f"{name}_on_straights"] = mean(a[straight, i])
-        out["braking_with_throttle"] = mean(a[braking, 1] > 0.1)
+            out[f"{name}_before_corners"] = a[before, i].mean() if before.any() else np.nan
+            out[f"{name}_on_straights"] = a[straight, i].mean() if straight.any() else np.nan
     if race is not None:
-        s = race["distFromStart"][race["overtakes"][:, 0]] % track.length
-        in_corner = tight[np.searchsorted(grid, s, side="right") - 1]
-        after = np.min((s[:, None] - exits[None]) % track.length, axis=1, initial=np.inf) < AFTER_M
-        out.update(overtakes_in_corner=int(in_corner.sum()),
-                   overtakes_after_corner=int((after & ~in_corner).sum()),
-                   overtakes_elsewhere=int((~after & ~in_corner).sum()))
+        steps = race["overtakes"][:, 0]
+        s = race["distFromStart"][steps] % track.length
+        out["overtakes"] = overtake_places(track, s)
+        out["overtakes_after_lap_1"] = overtake_places(track, s[race["lap"][steps] >= 1])
     return out
-
-def print_quarters(episodes):
-    """§4.2's curves rise and level off: Figure 5's speed, reward per step and variance of the
-    distance from the centre, each averaged over the run's four quarters of episodes."""
-    quarters = np.array_split(np.arange(len(episodes["episode"])), 4)
-    for col, label in (("mean_speed_kmh", "mean speed (km/h)"),
-                       ("mean_step_reward", "mean reward per step"),
-                       ("var_dist_from_center_m2", "variance of the distance from the centre")):
-        means = ", ".join(f"{episodes[col][q].mean():.2f}" for q in quarters)
-        print(f"  {label}, by quarters of the episodes: {means}")
 
 def print_claims(c, where, hold_s):
     print(f"§4.2's claims, measured on {where}:")
     if "throttle_before_corners" in c:
         print(f"  lifts off before corners? mean throttle {c['throttle_before_corners']:.2f} in "
-              f"the {BEFORE_M:.0f} m before corners (R < {CORNER_RADIUS_M:.0f} m) against "
-              f"{c['throttle_on_straights']:.2f} on straights; brake "
-              f"{c['brake_before_corners']:.2f} against {c['brake_on_straights']:.2f}")
-        print(f"  brakes with the throttle open? {c['braking_with_throttle']:.0%} of braking steps"
-              f" (brake > 0.1) have throttle > 0.1")
-    if "overtakes_in_corner" in c:
-        print(f"  overtakes held {hold_s:g} s: {c['overtakes_in_corner']} in a corner, "
-              f"{c['overtakes_after_corner']} within {AFTER_M:.0f} m after one, "
-              f"{c['overtakes_elsewhere']} elsewhere")
-
-# -------- Figure 4 and the race: top-down frames -------------------------------------------------
-def draw_cars(ax, poses, colors):
-    """Each car a CAR_LENGTH x CAR_WIDTH rectangle at its pose (x, y, yaw of its CG)."""
+              f"the {BEFORE_M:.0f} m before them, {c['throttle_on_straights']:.2f} on straights; "
+              f"brake {c['brake_before_corners']:.2f} and {c['brake_on_straights']:.2f}")
+    for key, which in (("overtakes", "in all"), ("overtakes_after_lap_1", "after our first lap")):
+        if (n := c.get(key)) is not None:
+            print(f"  overtakes held {hold_s:g} s, {which}: {sum(n.values())}; {n['in_corner']} "
+                  f"in a corner, {n['after_corner']} within {AFTER_M:.0f} m after one, "
+                  f"{n['elsewhere']} elsewhere")
+# -------- Figure 4 and the race: top-down views --------------------------------------------------
+def top_down(ax, track, poses, colors, centre, size_m):
+    """A size_m square view round centre: the track's edges and each car a CAR_LENGTH x
+    CAR_WIDTH rectangle at its pose (x, y, yaw of its CG)."""
+    draw_track(ax, track)
     body = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [CAR_LENGTH / 2, CAR_WIDTH / 2]
     for (x, y, yaw), color in zip(poses, colors):
         c, s = np.cos(yaw), np.sin(yaw)
         ax.add_patch(Polygon(body @ [[c, s], [-s, c]] + [x, y], fc=color, ec="k", lw=0.4, zorder=4))
+    (cx, cy), half = centre, size_m / 2
+    ax.set(xlim=(cx - half, cx + half), ylim=(cy - half, cy + half), xticks=[], yticks=[])
 
-def race_poses(race):
-    """(steps, 10, 3): ours first, then the opponents."""
-    return np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)
-
-def fig4_overtake(track, race, dt, hold_s, out, stride=2):
-    """12 frames, stride steps apart, around the first overtake that held after the first 10 s
-    (passes off the grid are jostling), else the first; without one, the start."""
-    held = [o for o in race["overtakes"] if o[0] * dt >= 10] or list(race["overtakes"])
-    step, passed = held[0] if held else (0, -1)
-    poses = race_poses(race)
-    frames = np.clip(step + stride * np.arange(-6, 6), 0, len(poses) - 1)
+def fig4_overtake(track, race, dt, hold_s, stride=2):
+    """12 frames, stride steps apart, around the last overtake that held (the first are mostly
+    passes off the grid); without one, the start."""
+    step, passed = race["overtakes"][-1] if len(race["overtakes"]) else (0, None)
+    poses = np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)  # ours 1st
     colors = [OURS] + [PASSED if j == passed else OTHERS for j in range(poses.shape[1] - 1)]
     fig, axes = plt.subplots(3, 4, figsize=(12, 9.5))
-    for ax, t in zip(axes.flat, frames):
-        draw_track(ax, track)
-        draw_cars(ax, poses[t], colors)
-        cx, cy = poses[t, [0, passed + 1 if held else 0], :2].mean(axis=0)
-        ax.set_xlim(cx - 30, cx + 30)
-        ax.set_ylim(cy - 30, cy + 30)
-        ax.set_xticks([]), ax.set_yticks([])
-        heading = track.point_at(float(race["distFromStart"][t]))[2]
-        ax.annotate("", xy=(cx - 22 + 8 * np.cos(heading), cy + 22 + 8 * np.sin(heading)),
-                    xytext=(cx - 22, cy + 22), arrowprops=dict(arrowstyle="->", lw=1.5))
-        ax.plot([cx + 15, cx + 25], [cy - 26, cy - 26], "k", lw=2)
-        ax.text(cx + 20, cy - 25, "10 m", ha="center", va="bottom", fontsize=7)
+    for ax, t in zip(axes.flat, np.clip(step + stride * np.arange(-6, 6), 0, len(poses) - 1)):
+        cx, cy = poses[t, [0] if passed is None else [0, passed + 1], :2].mean(axis=0)
+        top_down(ax, track, poses[t], colors, (cx, cy), 60.0)
+        h = track.point_at(float(race["distFromStart"][t]))[2]      # the direction of travel
+        ax.arrow(cx - 22, cy + 22, 8 * np.cos(h), 8 * np.sin(h), head_width=2, color="k")
         ax.set_title(f"t = {t * dt:.1f} s, ours P{int(race['racePos'][t])}", fontsize=9)
-    fig.suptitle(f"Figure 4: compete mode, our car (blue) overtakes a "
-                 f"{race['opponent_skills'][passed]} (orange) and stays ahead {hold_s:g} s; frames "
-                 f"{stride * dt:.1f} s apart, arrow: direction of travel" if held else
-                 f"Figure 4: no overtake held {hold_s:g} s in this race: its start")
+    fig.suptitle(f"Figure 4: compete mode, our car (blue) overtakes the "
+                 f"{race['opponent_skills'][passed]} in orange and stays ahead {hold_s:g} s\n"
+                 f"frames {stride * dt:.1f} s apart, 60 m across, arrow: direction of travel"
+                 if passed is not None else f"Figure 4: no overtake held {hold_s:g} s: the start")
     fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    return fig
 
-def race_gif(track, race, dt, out, every=5, view_m=70.0):
-    """The race, every `every`-th step: the whole track (left) and a view following our car."""
-    poses = race_poses(race)
+def race_gif(track, race, dt, out, every=5, view_m=80.0):
+    """The race, every `every`-th step, in a view following our car."""
+    poses = np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)  # ours 1st
     colors = [OURS] + [OTHERS] * (poses.shape[1] - 1)
-    fig = plt.figure(figsize=(8, 4.2), dpi=75)
-    whole, near = fig.add_axes([0.01, 0.02, 0.48, 0.86]), fig.add_axes([0.51, 0.02, 0.48, 0.86])
-    for ax in (whole, near):
-        draw_track(ax, track)
-        ax.set_xticks([]), ax.set_yticks([])
-    dots = whole.scatter(*poses[0, :, :2].T, s=[40] + [14] * (len(colors) - 1), c=colors, zorder=4)
-    text, frames = fig.text(0.5, 0.93, "", ha="center", family="monospace"), []
+    (fig, ax), frames = plt.subplots(figsize=(5, 5.3), dpi=75), []
     for t in range(0, len(poses), every):
-        dots.set_offsets(poses[t, :, :2])
-        for patch in near.patches[:]:
-            patch.remove()
-        draw_cars(near, poses[t], colors)
-        near.set_xlim(poses[t, 0, 0] - view_m / 2, poses[t, 0, 0] + view_m / 2)
-        near.set_ylim(poses[t, 0, 1] - view_m / 2, poses[t, 0, 1] + view_m / 2)
-        text.set_text(f"ours (blue): lap {int(race['lap'][t]) + 1}, P{int(race['racePos'][t])}, "
-                      f"{race['speedX'][t]:5.1f} km/h   t = {t * dt:5.1f} s")
+        ax.clear()
+        top_down(ax, track, poses[t], colors, poses[t, 0, :2], view_m)
+        ax.set_title(f"ours: lap {int(race['lap'][t]) + 1}, P{int(race['racePos'][t])}, "
+                     f"{race['speedX'][t]:5.1f} km/h, t = {t * dt:5.1f} s", family="monospace")
         fig.canvas.draw()
         rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
         # one palette for every frame, no dithering: quantizing each frame anew is slow and big
@@ -290,41 +219,61 @@ def race_gif(track, race, dt, out, every=5, view_m=70.0):
                       else rgb.quantize(64))
     frames[0].save(out, save_all=True, append_images=frames[1:], duration=100, loop=0)
     plt.close(fig)
-
+# -------- Figure 5: training curves --------------------------------------------------------------
+def fig5_training(runs, track):
+    """One line per run, labelled "seed N"; on the distance panel one lap (the training's bound)."""
+    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    for i, run in enumerate(runs):
+        for ax, (col, ylabel) in zip(axes.flat, PANELS):
+            ax.plot(run["episodes"]["episode"], run["episodes"][col], color=f"C{i}", lw=0.8,
+                    label=f"seed {run['cfg']['seed']}")
+            ax.set_ylabel(ylabel)
+    axes[1, 0].axhline(track.length, color="0.4", lw=0.6, label=f"one lap ({track.length:.0f} m)")
+    axes[1, 0].legend(fontsize=8)
+    plt.setp(axes[2], xlabel="training episode")
+    fig.suptitle(f"Figure 5: Model performance in episodes (training mode, {track.name})")
+    fig.tight_layout()
+    return fig
 # -------- Command line ---------------------------------------------------------------------------
 def default_run_dirs():
-    """The newest train.py folder in runs/, else the committed one in results/."""
-    newest = sorted(Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)[-1:]
-    results = Path(__file__).resolve().parent / "results"
-    shipped = sorted(results.glob("*/config.json"))[:1]
-    if not newest + shipped:
+    """The newest train.py folder in runs/, else the committed results/seed* one."""
+    made = sorted(RUNS.glob("*/config.json"), key=lambda p: p.stat().st_mtime)
+    found = made[-1:] or sorted(RESULTS.glob("seed*/config.json"))[:1]
+    if not found:
         raise SystemExit("no run folder in runs/ or results/: give RUN_DIR")
-    return [(newest + shipped)[0].parent]
+    return [found[0].parent]
+
+def output_dir(run_dir, out=None):
+    """--out, else run_dir if under runs/, else runs/plots/<its name>/ (results/seed1 stays)."""
+    if out is None and run_dir.resolve().is_relative_to(RUNS.resolve()):
+        return run_dir
+    return out or RUNS / "plots" / run_dir.resolve().name
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="Figures 3-5 of §4.2 from train.py run folders.")
-    p.add_argument("run_dirs", nargs="*", type=Path, metavar="RUN_DIR",
-                   help="run folders; Figure 5 draws each (seed), the rest the first")
-    runs = [read_run(d) for d in p.parse_args(argv).run_dirs or default_run_dirs()]
-    first, written = runs[0], []
-    cfg = first["cfg"]
-    track = load_track(cfg.track, f"{first['dir'] / 'config.json'}: track")
-    dt, hold_s = cfg.control_dt, cfg.overtake_hold_s
-    with_curves = [r for r in runs if r["episodes"] is not None]
-    if with_curves:
-        fig5_training(with_curves, track, first["dir"] / "fig5_training.png")
-        written.append("fig5_training.png")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("run_dirs", nargs="*", type=Path, metavar="RUN_DIR")
+    p.add_argument("--out", type=Path, metavar="DIR")
+    args = p.parse_args(argv)
+    runs = [read_run(d) for d in args.run_dirs or default_run_dirs()]
+    first, cfg = runs[0], runs[0]["cfg"]
+    track = load_track(cfg["track"])       # its errors name the file
+    out, written = output_dir(first["dir"], args.out), []
+    out.mkdir(parents=True, exist_ok=True)
+    dt, hold_s = cfg["control_dt"], cfg["overtake_hold_s"]
+    def write(fig, name):
+        fig.savefig(out / name, dpi=100)
+        plt.close(fig)
+        written.append(name)
+    if curves := [r for r in runs if r["episodes"] is not None]:
+        write(fig5_training(curves, track), "fig5_training.png")
     if first["alone"] is not None:
-        fig3_track(track, first["alone"], first["dir"] / "fig3_track.png")
-        written.append("fig3_track.png")
+        write(fig3_track(track, first["alone"]), "fig3_track.png")
     if first["race"] is not None:
-        fig4_overtake(track, first["race"], dt, hold_s, first["dir"] / "fig4_overtake.png")
-        race_gif(track, first["race"], dt, first["dir"] / "race.gif")
-        written += ["fig4_overtake.png", "race.gif"]
-    print(f"wrote to {first['dir']}: {', '.join(written)}")
+        write(fig4_overtake(track, first["race"], dt, hold_s), "fig4_overtake.png")
+        race_gif(track, first["race"], dt, out / "race.gif")
+        written.append("race.gif")
+    print(f"wrote to {out}: {', '.join(written) or 'nothing (no episodes, no drives)'}")
     print_claims(claims(track, first["alone"], first["race"]), first["dir"], hold_s)
-    if first["episodes"] is not None and len(first["episodes"]["episode"]) >= 4:
-        print_quarters(first["episodes"])
 
 if __name__ == "__main__":
     main(sys.argv[1:])

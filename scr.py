@@ -146,7 +146,8 @@ class ScrServer:
 
     def __init__(self, port=3001, track=None, mode="train", laps=3, timeout_s=0.1, seed=0,
                  host="", log=print):
-        self.track = torcs_env.Track.from_torcs_xml(track) if isinstance(track, str) else track
+        # "aalborg" or a TORCS track file's path (torcs_env.load_track), a Track, or None
+        self.track = torcs_env.load_track(track) if isinstance(track, str) else track
         self.mode, self.laps, self.timeout_s, self.seed, self.log = mode, laps, timeout_s, seed, log
         TorcsEnv(self.track, mode)                       # a bad track or mode fails here, at once
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -382,10 +383,9 @@ def main(argv=None):
     if args.command == "serve":
         if min(args.laps, args.races) < 1 or not args.timeout_ms > 0:
             parser.error("--laps and --races must be >= 1 and --timeout-ms > 0")
-        track = None if args.track == "aalborg" else args.track
         try:                            # a bad track file, a port in use
-            server = ScrServer(args.port, track, args.mode, args.laps, args.timeout_ms / 1000,
-                               args.seed)
+            server = ScrServer(args.port, args.track, args.mode, args.laps,
+                               args.timeout_ms / 1000, args.seed)
         except (OSError, ValueError) as e:
             sys.exit(f"scr.py serve: {e}")
         try:

@@ -252,18 +252,18 @@ class Track:
         self.centerline, self.heading = xy[:-1], _wrap(heading[:-1])
         self.left = self.centerline + 0.5 * self.width * normal[:-1]
         self.right = self.centerline - 0.5 * self.width * normal[:-1]
-        # piece i (vertex i to i+1, the last back to 0): c, dc, n, dn as complex numbers x + iy
-        c, n = xy[:, 0] + 1j * xy[:, 1], normal[:, 0] + 1j * normal[:, 1]
-        self._pieces = np.vstack((c[:-1], np.diff(c), n[:-1], np.diff(n)))
-        self._piece_rows = list(zip(*self._pieces.tolist()))     # as plain complex numbers
+        # piece i, vertex i to i+1 (the last back to 0): its centre c and left normal n at the
+        # start, and their changes dc, dn to the end; rows cx, cy, dcx, dcy, nx, ny, dnx, dny
+        c, n = xy, normal
+        self._pieces = np.vstack((c[:-1].T, np.diff(c, axis=0).T, n[:-1].T, np.diff(n, axis=0).T))
+        self._piece_rows = list(zip(*self._pieces.tolist()))     # as plain floats
         self._s_list, self._ds = self.s.tolist(), ds
         self._h0, self._dh = heading[:-1], np.diff(heading)
         # the edges (left, then right) as segments a -> a + e (rows ax, ay, ex, ey), their circles
         a = np.concatenate((self.left, self.right))
         e = np.concatenate((np.roll(self.left, -1, axis=0), np.roll(self.right, -1, axis=0))) - a
         self._edges = np.vstack((a.T, e.T))
-        self._edge_mid = (a[:, 0] + 0.5 * e[:, 0]) + 1j * (a[:, 1] + 0.5 * e[:, 1])
-        self._edge_half = 0.5 * np.hypot(e[:, 0], e[:, 1])
+        self._edge_mid, self._edge_half = a + 0.5 * e, 0.5 * np.hypot(e[:, 0], e[:, 1])
 
     @classmethod
     @functools.lru_cache(maxsize=1)
@@ -277,29 +277,31 @@ class Track:
         (no elevation or banking) and of the main track's width throughout."""
         return cls(*read_torcs_track(path), str(path))
 
-    def _solve(self, i, p):
-        """(t, d) of point p (complex x + iy) in piece i's coordinates (in it if 0 <= t <= 1;
-        NaN if none). With cross(u, v) = Im(conj(u) v), q = P - c_i: cross(q - t dc, n + t dn)
-        = 0 is a t^2 + b t + c = 0, a = -cross(dc, dn), b = cross(q, dn) - cross(dc, n),
-        c = cross(q, n); the root near -c / b is the piece's (a = 0 on straights)."""
-        c, dc, n, dn = self._piece_rows[i]
-        q = p - c
-        a = -(dc.conjugate() * dn).imag
-        b = (q.conjugate() * dn).imag - (dc.conjugate() * n).imag
-        cq = (q.conjugate() * n).imag
-        disc = b * b - 4.0 * a * cq
-        den = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)
+    def _solve(self, i, px, py):
+        """(t, d) of point (px, py) in piece i's coordinates: P = c + t dc + d (n + t dn), in
+        the piece when 0 <= t <= 1 (NaN if no t). P lies on the line across the track at t,
+        so q = P - c - t dc is parallel to n + t dn: cross(q - t dc, n + t dn) = 0, with
+        cross(u, v) = u_x v_y - u_y v_x, is a quadratic a t^2 + b t + c = 0 (a = 0 on
+        straights, whose normals do not turn); the piece's root is the one near -c / b. Then d
+        is q's length along n + t dn: trackPos is d / (width / 2)."""
+        cx, cy, dcx, dcy, nx, ny, dnx, dny = self._piece_rows[i]
+        qx, qy = px - cx, py - cy
+        a = -(dcx * dny - dcy * dnx)
+        b = (qx * dny - qy * dnx) - (dcx * ny - dcy * nx)
+        c = qx * ny - qy * nx
+        disc = b * b - 4.0 * a * c
+        den = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)    # the stable root's form
         if disc < 0.0 or den == 0.0:
             return math.nan, math.nan
-        t = 2.0 * cq / den
-        m = n + t * dn
-        return t, ((q - t * dc).conjugate() * m).real / abs(m) ** 2
+        t = 2.0 * c / den
+        mx, my = nx + t * dnx, ny + t * dny
+        return t, ((qx - t * dcx) * mx + (qy - t * dcy) * my) / abs(complex(mx, my)) ** 2
 
-    def _find(self, p, hint):
-        """(piece, t, d) of point p: walking from piece ``hint``, else searching the loop."""
+    def _find(self, px, py, hint):
+        """(piece, t, d) of point (px, py): walking from piece ``hint``, else searching."""
         i = hint
         for _ in range(self.WALK_STEPS if hint is not None else 0):
-            t, d = self._solve(i, p)
+            t, d = self._solve(i, px, py)
             if -1e-9 <= t <= 1.0 + 1e-9:
                 if abs(d) <= self.width:
                     return i, min(max(t, 0.0), 1.0), d
@@ -312,23 +314,23 @@ class Track:
             i = j if j != i else (i + (1 if t > 1.0 else -1)) % len(self.s)
         # Near the axis, piece i holds P when P is ahead of the normal through vertex i and
         # behind that through i+1: cross(P - c_i, n_i) = (P - c_i) . tangent_i turns + to -.
-        c, n = self._pieces[0], self._pieces[2]
-        ahead = ((p - c).conj() * n).imag >= 0.0
-        found = [(i, *self._solve(i, p)) for i in np.flatnonzero(ahead & ~np.roll(ahead, -1))]
+        cx, cy, _, _, nx, ny, _, _ = self._pieces
+        ahead = (px - cx) * ny - (py - cy) * nx >= 0.0
+        found = [(i, *self._solve(i, px, py)) for i in np.flatnonzero(ahead & ~np.roll(ahead, -1))]
         found = [(i, t, d) for i, t, d in found if -1e-9 <= t <= 1.0 + 1e-9]
         if found:
             i, t, d = min(found, key=lambda f: abs(f[2]))
             return int(i), min(max(t, 0.0), 1.0), d
-        i = int(np.argmin(np.abs(p - c)))           # in no piece: the nearest vertex
-        return i, 0.0, ((p - c[i]).conjugate() * n[i]).real
+        i = int(np.argmin(np.hypot(px - cx, py - cy)))           # in no piece: the nearest vertex
+        return i, 0.0, (px - cx[i]) * nx[i] + (py - cy[i]) * ny[i]
 
     def locate(self, x, y, hint=None):
         """(piece, s, offset, heading) arrays of points (x, y). hint: each point's piece at the
         previous step, to walk from (WALK_STEPS at most); without, or if that finds no place
         within a track width of the axis, the whole loop is searched."""
-        p = (np.asarray(x, float) + 1j * np.asarray(y, float)).ravel().tolist()
-        hints = [None] * len(p) if hint is None else np.asarray(hint).tolist()
-        piece, t, d = (np.array(v) for v in zip(*map(self._find, p, hints)))
+        xs, ys = np.asarray(x, float).ravel().tolist(), np.asarray(y, float).ravel().tolist()
+        hints = [None] * len(xs) if hint is None else np.asarray(hint).tolist()
+        piece, t, d = (np.array(v) for v in zip(*map(self._find, xs, ys, hints)))
         return (piece, (self.s[piece] + t * self._ds[piece]) % self.length, d,
                 _wrap(self._h0[piece] + t * self._dh[piece]))
 
@@ -350,12 +352,13 @@ class Track:
         """(x, y, heading) at arc length s (modulo length) and offset (m, + left); floats or
         arrays (broadcast)."""
         i, t = self._piece_at(s)
-        c, dc, n, dn = self._pieces[:, i]
-        p = c + t * dc + offset * (n + t * dn)
-        heading = _wrap(self._h0[i] + t * self._dh[i]) + 0.0 * p.real       # shaped as p
-        if np.ndim(p) == 0:
-            return float(p.real), float(p.imag), float(heading)
-        return p.real, p.imag, heading
+        cx, cy, dcx, dcy, nx, ny, dnx, dny = self._pieces[:, i]
+        x = cx + t * dcx + offset * (nx + t * dnx)
+        y = cy + t * dcy + offset * (ny + t * dny)
+        heading = _wrap(self._h0[i] + t * self._dh[i]) + 0.0 * x       # shaped as x
+        if np.ndim(x) == 0:
+            return float(x), float(y), float(heading)
+        return x, y, heading
 
     def curvature_at(self, s):
         """Signed curvature 1/R (1/m, + left) at arc length s; 0 on straights."""
@@ -366,28 +369,17 @@ class Track:
         """Distance (m) along each ray from (x, y) to its first crossing of an edge, or max_range;
         angles_deg are SCR's: degrees CLOCKWISE from the heading yaw (-45 looks 45 degrees
         left). Exact intersections with ``left`` and ``right`` from any pose, cars unseen (as
-        in SCR). Tested: segments whose circles come within max_range, against the rays in the
-        angle each spans seen from (x, y), +-1e-9 rad (a ray through a vertex meets both)."""
-        rays = -np.radians(angles_deg)                         # counter-clockwise from yaw
-        order = np.argsort(rays)
-        near = np.abs(self._edge_mid - complex(x, y)) <= max_range + self._edge_half
-        ax, ay, ex, ey = self._edges[:, np.flatnonzero(near)]
-        start = _wrap(np.arctan2(ay - y, ax - x) - yaw)
-        sweep = _wrap(np.arctan2(ay + ey - y, ax + ex - x) - yaw - start)   # |sweep| < pi
-        lo = start + np.minimum(sweep, 0.0) - 1e-9
-        hi = start + np.maximum(sweep, 0.0) + 1e-9
-        first = np.searchsorted(rays[order], lo)           # rays order[first:last] look at it
-        last = np.searchsorted(rays[order], hi, side="right")
-        behind = (lo < -np.pi) | (hi >= np.pi)             # spans straight behind: every ray
-        first[behind], last[behind] = 0, len(rays)
-        count = last - first                               # -> (ray, segment) pairs
-        seg = np.repeat(np.arange(len(count)), count)
-        ray = order[np.arange(len(seg)) - np.repeat(np.cumsum(count) - count - first, count)]
-        direction = yaw + rays[ray]
-        out = np.full(len(rays), float(max_range))
-        np.minimum.at(out, ray, _ray_hits(x, y, np.cos(direction), np.sin(direction),
-                                          ax[seg], ay[seg], ex[seg], ey[seg]))
-        return out
+        in SCR): every ray against every edge segment whose circle comes within max_range."""
+        rays = yaw - np.radians(angles_deg)                    # anticlockwise, as yaw
+        near = np.hypot(*(self._edge_mid - (x, y)).T) <= max_range + self._edge_half
+        ax, ay, ex, ey = self._edges[:, near]
+        hits = _ray_hits(x, y, np.cos(rays)[:, None], np.sin(rays)[:, None], ax, ay, ex, ey)
+        return hits.min(axis=1, initial=float(max_range))
+
+
+def load_track(spec):
+    """'aalborg' (the embedded table) or the path of a TORCS track XML file."""
+    return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
 
 
 # ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit -----------
@@ -400,7 +392,6 @@ CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the 
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
 STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; steer.cpp's limit)
-TYRE_MU = 1.6                               # Wheels: mu
 # The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking) and
 # across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
 # asphalt-aa-bw1: 1.2): 1.92. CALIBRATED (stops, corners, step steers): the peaks below, and
@@ -701,21 +692,6 @@ def opponents_sensor(x, y, yaw, xs, ys):
     return out
 
 
-# Each sector's angle nearest our axis and farthest from it (rad), as a car read there could be
-_NEAR = np.radians([max(lo, -lo - 10, 0) for lo in range(-180, 180, 10)])
-_FAR = _NEAR + np.radians(10.0)
-PATH_HALF_M = CAR_WIDTH + 0.5       # a car centred this near our axis would touch ours passing
-
-
-def gap_ahead(sensor):
-    """Bumper-to-bumper distance (m) to the nearest car in our path, from SCR's opponents
-    sensor (reward.py's headway cost): a car read within PATH_HALF_M of our axis and more
-    than half a car ahead of our centre, wherever in its sector it is; inf if none."""
-    in_path = ((sensor < OPPONENT_NONE) & (sensor * np.sin(_NEAR) < PATH_HALF_M)
-               & (sensor * np.cos(_FAR) > 0.5 * CAR_LENGTH))
-    return max(float(sensor[in_path].min()) - CAR_LENGTH, 0.0) if in_path.any() else math.inf
-
-
 def car_corners(x, y, yaw):
     """(..., 4, 2) corners, in order round the car, of the car rectangles centred at (x, y)."""
     c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
@@ -723,17 +699,6 @@ def car_corners(x, y, yaw):
     across = np.array([1.0, 1.0, -1.0, -1.0]) * (0.5 * CAR_WIDTH)
     return np.stack((np.asarray(x)[..., None] + c * along - s * across,
                      np.asarray(y)[..., None] + s * along + c * across), axis=-1)
-
-
-def rays_to_cars(x, y, yaw, angles_deg, ranges, poses):
-    """Rangefinder distances shortened to the nearest side of any other car's rectangle they
-    meet (``opponents_see``; SCR's rangefinders see only the track's edges)."""
-    corners = car_corners(poses[:, 0], poses[:, 1], poses[:, 2])
-    sides = np.roll(corners, -1, axis=1) - corners
-    rays = yaw - np.radians(angles_deg)
-    hits = _ray_hits(x, y, np.cos(rays)[:, None], np.sin(rays)[:, None],
-                     *corners.reshape(-1, 2).T, *sides.reshape(-1, 2).T)
-    return np.minimum(ranges, hits.min(axis=1))
 
 
 # ---- Opponents (§4.2): TORCS's starting grid, scripted drivers, contact between cars ------------
@@ -822,8 +787,13 @@ def room_behind(along, v_lead):
 
 
 def default_field(n):
-    """Skill names of n opponents spread over the levels, fastest first."""
+    """Skill names of n opponents spread over all five levels, fastest first."""
     return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
+
+
+# §4.2's field: its car "easily" overtook its 9 TORCS robots and led after one or two laps, so
+# they were slower than it; the three levels slower than our actors stand in for them.
+PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
 
 
 @functools.lru_cache(maxsize=4)
@@ -1131,8 +1101,15 @@ def collide(cars, pairs, touching, damage):
 
 
 # ---- The environment (§3.3, §4.2) ---------------------------------------------------------------
-END_REASONS = ("off_track", "backwards", "no_progress", "collision", "max_laps",
-               "max_steps")                                             # the first 4 terminate
+END_REASONS = ("off_track", "backwards", "no_progress", "max_laps", "max_steps")  # 3 terminate
+REWARD_WEIGHTS = ("alpha", "beta", "gamma", "kappa", "literal_sin")   # reward.reward_terms'
+# The observation's bounds, scaled: (reading, values, low, high); Table 1 and the reference.
+OBSERVATION = (("angle", 1, -1.0, 1.0),                     # [-pi, pi] / pi
+               ("track", N_RANGEFINDERS, -1 / RANGE_MAX, 1.0),  # (0, 200) m / 200; -1 off it
+               ("trackPos", 1, -np.inf, np.inf),
+               ("speedX, speedY, speedZ", 3, -np.inf, np.inf),
+               ("wheelSpinVel", 4, -np.inf, np.inf),        # not in Table 1: the reference's
+               ("rpm", 1, 0.0, 1.0))                        # not in Table 1: the reference's
 
 
 def _require(ok, name, wanted, value):
@@ -1149,7 +1126,8 @@ class TorcsEnv(gym.Env):
     simulated in equal substeps of at most ``physics_dt`` (0.02 s).
 
     ## Action space
-    ``Box([-1, 0, 0], [1, 1, 1], float32)``, in the reference's order:
+    ``Box([-1, 0, 0], [1, 1, 1], float32)``, in the reference's order (the paper lists
+    acceleration, brake, steering):
 
     | index | action | range | meaning |
     |---|---|---|---|
@@ -1160,8 +1138,8 @@ class TorcsEnv(gym.Env):
     Out of range values are clipped (as the reference did); NaN, inf or not 3 numbers: error.
 
     ## Observation space
-    ``Box(29,) float32``, the reference's 29 values, each scaled as it did (``Box(65,)`` with
-    ``observe_opponents=True``, beyond the paper):
+    ``Box(29,) float32``: the 29 values of §3.2's text and the reference (Table 1 lists the
+    first 24; wheelSpinVel and rpm are the reference's), scaled as it did (OBSERVATION):
 
     | index | reading | raw unit | scaled |
     |---|---|---|---|
@@ -1171,23 +1149,18 @@ class TorcsEnv(gym.Env):
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
     | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
-    | 29-64 | with ``observe_opponents=True`` only: opponents, SCR's 36 sectors of 10 degrees clockwise from straight behind (29: [-180, -170) degrees, 47: [0, 10)), each the distance to the nearest car's CG in it | m, 200: none (always, alone) | / 200 |
 
     ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
     or any 19 angles in SCR's convention (degrees clockwise from the heading).
 
     ## Reward
-    The paper's reward (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin; kappa, a
-    cost of steering at speed, eta, of contact, and zeta, of closing in, 0 by default) with Vx =
-    speedX in m/s, the action's steer, the step's damage and ``gap_ahead`` of the opponents
-    sensor, its terms in ``info["reward_terms"]``;
-    ``damage_penalty`` (compete mode)
-    gives the reference's -1 instead on a step where our damage rose.
+    Eq. 10 (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin, and kappa, a cost of
+    steering at speed, 0 by default) with Vx = speedX in m/s and the action's steer; its terms
+    in ``info["reward_terms"]``.
 
     ## Episode end
     terminated: ``off_track`` (|trackPos| > 1), ``backwards`` (cos(angle) < 0), ``no_progress``
-    (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``),
-    ``collision`` (compete mode with ``end_on_contact``: our first contact with a car).
+    (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``).
     truncated: ``max_laps``, ``max_steps`` (60000, the paper's). ``info["end_reason"]`` says.
 
     ## Starting state
@@ -1195,8 +1168,8 @@ class TorcsEnv(gym.Env):
     ``reset(options={"start_s": m, "start_speed_kmh": v})`` m along it at v (a lap is then a
     track length of progress from there). Compete mode: on TORCS's grid behind the line, or,
     with ``start_s`` and ``start_speed_kmh``, behind a point start_s m along the track, every
-    car moving at v (a rolling start; a lap is then a track length from there); options
-    ``start_position`` and ``opponent_skills`` change the constructor's for this episode.
+    car moving at v (a rolling start); options ``start_position`` and ``opponent_skills``
+    change the constructor's for this episode.
 
     ## Info
     SCR's raw readings angle, track, trackPos, speedX/Y/Z (km/h), wheelSpinVel, rpm, gear,
@@ -1205,16 +1178,12 @@ class TorcsEnv(gym.Env):
     ``grip_use`` (the step's largest tyre acceleration / grip limit), ``end_reason`` at the end.
 
     ## Compete mode
-    Options (keywords; an error in training mode):
+    Keywords (an error in training mode):
 
-    | option | default | meaning |
+    | keyword | default | meaning |
     |---|---|---|
-    | n_opponents | 9 | scripted cars (§4.2: 9) |
+    | opponent_skills | PAPER_FIELD: 3 amateur, 3 rookie, 3 novice | the scripted cars' levels (SKILL_NAMES), 1 to 39 (§4.2: 9, slower than its car) |
     | start_position | 5 | our grid place, 1 = pole (§4.2: 5th) |
-    | opponent_skills | 2 pro, 2 semi-pro, 2 amateur, 2 rookie, 1 novice | their skill levels (``SKILL_NAMES``) |
-    | opponents_see | False | rangefinders stop at other cars too (SCR's do not) |
-    | damage_penalty | False | the reference's reward -1 when our damage rose |
-    | end_on_contact | False | our first contact with a car ends the episode (terminated) |
     | grid_jitter_m | 0.2 | opponents' grid places jittered by up to this along and across |
 
     ``reset(seed)`` shuffles the skills over the opponents' places on TORCS's grid (in
@@ -1230,16 +1199,11 @@ class TorcsEnv(gym.Env):
     def __init__(self, track=None, mode="train", *, control_dt=0.2, physics_dt=0.02,
                  max_steps=60000, max_laps=None, rangefinder_angles="reference",
                  reward_kwargs=None, no_progress_window_s=10.0, no_progress_kmh=5.0,
-                 render_mode=None, render_view="track", render_size=600,
-                 observe_opponents=False, n_opponents=None, start_position=None,
-                 opponent_skills=None,
-                 opponents_see=None, damage_penalty=None, grid_jitter_m=None,
-                 end_on_contact=None):
+                 render_mode=None, render_size=600, opponent_skills=None, start_position=None,
+                 grid_jitter_m=None):
         _require(mode in ("train", "compete"), "mode", "'train' or 'compete'", mode)
-        race = dict(n_opponents=n_opponents, start_position=start_position,
-                    opponent_skills=opponent_skills, opponents_see=opponents_see,
-                    damage_penalty=damage_penalty, grid_jitter_m=grid_jitter_m,
-                    end_on_contact=end_on_contact)
+        race = dict(opponent_skills=opponent_skills, start_position=start_position,
+                    grid_jitter_m=grid_jitter_m)
         given = [name for name, v in race.items() if v is not None]
         if mode == "train" and given:
             raise ValueError(f"{', '.join(given)}: compete-mode options, but mode='train'")
@@ -1256,12 +1220,9 @@ class TorcsEnv(gym.Env):
             _require(isinstance(v, (int, np.integer)) and v > 0, name, "a positive integer", v)
         _require(render_mode in (None, *self.metadata["render_modes"]), "render_mode",
                  "None, 'human' or 'rgb_array'", render_mode)
-        _require(render_view in ("track", "car"), "render_view", "'track' or 'car'", render_view)
         self.reward_kwargs = dict(reward_kwargs or {})
-        try:
-            eq10.reward_terms(1.0, 0.1, 0.1, 0.1, **self.reward_kwargs)
-        except TypeError as e:
-            raise ValueError(f"reward_kwargs: {e}") from None
+        unknown = set(self.reward_kwargs) - set(REWARD_WEIGHTS)
+        _require(not unknown, "reward_kwargs", f"keywords of {REWARD_WEIGHTS}", sorted(unknown))
         self.track, self.mode = track or Track.aalborg(), mode
         self.angles_deg = rangefinder_fan(rangefinder_angles)
         self.control_dt = float(control_dt)
@@ -1271,42 +1232,33 @@ class TorcsEnv(gym.Env):
         self.max_steps, self.max_laps = int(max_steps), max_laps
         self._window = max(1, round(no_progress_window_s / self.control_dt))
         self._min_progress_m = no_progress_kmh / MS_TO_KMH * self._window * self.control_dt
-        self.render_mode, self.render_view = render_mode, render_view
-        self.render_size, self._renderer, self._cars = render_size, None, None
+        self.render_mode, self.render_size, self._renderer = render_mode, render_size, None
+        self._cars = None
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
         self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
                                        np.array([1, 1, 1], np.float32), dtype=np.float32)
-        self.observe_opponents = bool(observe_opponents)
-        sectors = OPPONENT_SECTORS if self.observe_opponents else 0
-        low = np.array([-1] + [-1 / RANGE_MAX] * 19 + [-np.inf] * 8 + [0] + [0] * sectors,
-                       np.float32)
-        high = np.array([1] + [1] * 19 + [np.inf] * 8 + [1] + [1] * sectors, np.float32)
+        low = np.concatenate([[lo] * n for _, n, lo, _ in OBSERVATION]).astype(np.float32)
+        high = np.concatenate([[hi] * n for _, n, _, hi in OBSERVATION]).astype(np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.n_opponents, self.opponent_skills = 0, ()
-        self.opponents_see, self.damage_penalty = bool(opponents_see), bool(damage_penalty)
-        self.end_on_contact = bool(end_on_contact)
         if mode == "train":
             return
-        n = 9 if n_opponents is None else n_opponents
-        _require(isinstance(n, (int, np.integer)) and 1 <= n <= 39, "n_opponents",
-                 "an integer in [1, 39]", n)
-        self.n_opponents = int(n)
         start, names = self._field(5 if start_position is None else start_position,
-                                   default_field(n) if opponent_skills is None else opponent_skills)
+                                   PAPER_FIELD if opponent_skills is None else opponent_skills)
         jitter = 0.2 if grid_jitter_m is None else grid_jitter_m
         _require(isinstance(jitter, (int, float)) and 0 <= jitter <= 1.0, "grid_jitter_m",
                  "a number in [0, 1] m", jitter)
-        self.start_position, self.grid_jitter_m = start, jitter
+        self.n_opponents, self.start_position, self.grid_jitter_m = len(names), start, jitter
         self.opponent_skill_names = names       # reset(seed) shuffles them over the grid
 
-    def _field(self, start, names):
-        """(our grid place, the opponents' skills), checked."""
-        n = self.n_opponents
-        _require(isinstance(start, (int, np.integer)) and 1 <= start <= n + 1, "start_position",
-                 f"an integer in [1, {n + 1}] (the grid places of {n} opponents and ours)", start)
-        _require(not isinstance(names, str) and len(names) == n
-                 and all(k in SKILL_NAMES for k in names), "opponent_skills",
-                 f"{n} names from {list(SKILL_NAMES)}", names)
+    def _field(self, start, names, n=None):
+        """(our grid place, the opponents' skills), checked; n: their number, if fixed."""
+        _require(not isinstance(names, str) and 1 <= len(names) <= 39 and len(names) == (n or
+                 len(names)) and all(k in SKILL_NAMES for k in names), "opponent_skills",
+                 f"{n or '1 to 39'} names from {list(SKILL_NAMES)}", names)
+        _require(isinstance(start, (int, np.integer)) and 1 <= start <= len(names) + 1,
+                 "start_position", f"an integer in [1, {len(names) + 1}] (the grid places of "
+                 f"{len(names)} opponents and ours)", start)
         return int(start), tuple(names)
 
     def reset(self, *, seed=None, options=None):
@@ -1328,21 +1280,22 @@ class TorcsEnv(gym.Env):
         else:
             self._race = self._grid(float(start_s), start_kmh / MS_TO_KMH, *self._field(
                 field.get("start_position", self.start_position),
-                field.get("opponent_skills", self.opponent_skill_names)))
+                field.get("opponent_skills", self.opponent_skill_names), self.n_opponents))
         # the line each car crosses next: 0 from behind it (the grid), else 1 (a lap ends)
         self._next_line = np.where(self._race < 0.0, 0, 1)
         n = len(self._cars)
         self._pairs = np.triu_indices(n, k=1)
         self._race_start, self._lap_start = self._race[0], np.zeros(n)
-        self._lap_times, self._on_track = [[] for _ in range(n)], [True] * n
+        self._lap_times = [[] for _ in range(n)]
         self._damage, self._touching, self._collisions = np.zeros(n), set(), 0
         self._piece = self._s = None
-        self._time = self._steps = self._damage_seen = 0
+        self._time = self._steps = 0
         self._progress = [0.0] * (self._window + 1)     # distRaced over the no-progress window
-        obs, info = self._observe(0.0, 0.0, 0.0)
+        self._follow_cars()
+        obs, self._info = self._observe(0.0, 0.0, 0.0)
         if self.render_mode == "human":
             self.render()
-        return obs, info
+        return obs, self._info
 
     def step(self, action):
         if self._cars is None:
@@ -1359,12 +1312,11 @@ class TorcsEnv(gym.Env):
         grip_use = self._advance(controls)
         self._time += self.control_dt
         self._steps += 1
-        obs, info = self._observe(controls[0][0], controls[0][2], grip_use)
-        r = float(eq10.total(info["reward_terms"]))
-        if self.damage_penalty and info["damage"] > self._damage_seen:
-            r = -1.0                                       # the reference's rule
-        self._damage_seen = info["damage"]
-        terminated, truncated = self._episode_end(info)
+        self._follow_cars()
+        obs, info = self._observe(controls[0][0], controls[0][2], grip_use)   # observe,
+        r = float(eq10.total(info["reward_terms"]))                          # reward,
+        terminated, truncated = self._episode_end(info)                      # the end
+        self._info = info
         if self.render_mode == "human":
             self.render()
         return obs, r, terminated, truncated, info
@@ -1374,8 +1326,9 @@ class TorcsEnv(gym.Env):
             gym.logger.warn("render() needs TorcsEnv(render_mode='rgb_array' or 'human')")
             return None
         if self._renderer is None:
-            self._renderer = TopDownRenderer(self.track, self.render_size, self.render_view)
-        frame = self._renderer.draw([c.pose for c in self._cars], self.angles_deg, self._ranges)
+            self._renderer = TopDownRenderer(self.track, self.render_size)
+        frame = self._renderer.draw([c.pose for c in self._cars], self.angles_deg,
+                                    self._info["track"])
         if self.render_mode == "rgb_array":
             return frame
         self._renderer.show(frame)
@@ -1426,60 +1379,62 @@ class TorcsEnv(gym.Env):
                     pairs = list(zip(*(v.tolist() for v in self._pairs)))
         return grip_use
 
-    def _observe(self, steer, brake, grip_use):
+    def _follow_cars(self):
+        """Where every car is now: on the track (piece, s, offset, heading), its race distance
+        and laps, on or off the tarmac; what the drivers and the contact check read next."""
         poses = np.array([car.pose for car in self._cars])
         rear = np.array([(c.x, c.y, c.yaw, c.vx, c.vy) for c in self._cars])
         self._piece, s, offset, heading = self.track.locate(poses[:, 0], poses[:, 1],
                                                             self._piece)
-        length, half = self.track.length, 0.5 * self.track.width
+        length = self.track.length
         if self._s is not None:                   # progress along the track, of every car
             ds = (s - self._s + 0.5 * length) % length - 0.5 * length
             self._race = self._race + ds
             self._count_laps(ds)
-        self._s = s
-        car, (x, y, yaw) = self._cars[0], poses[0]
-        track_pos, angle = offset[0] / half, float(_wrap(heading[0] - yaw))
-        self._on_track = (np.abs(offset) <= half).tolist()
-        self._ranges = np.full(N_RANGEFINDERS, -1.0)                # SCR's reading off it
-        if self._on_track[0]:
-            self._ranges = self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX)
-        sensor = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
-        if self.n_opponents:
-            sensor = opponents_sensor(x, y, yaw, poses[1:, 0], poses[1:, 1])
-            if self.opponents_see and self._on_track[0]:
-                self._ranges = rays_to_cars(x, y, yaw, self.angles_deg, self._ranges, poses[1:])
+        self._s, self._offset, self._heading, self._poses = s, offset, heading, poses
+        self._on_track = (np.abs(offset) <= 0.5 * self.track.width).tolist()
+        self._progress[self._steps % len(self._progress)] = float(self._race[0] -
+                                                                   self._race_start)
         # for the drivers: each car's speed along the track and extent across it
         v_along = rear[:, 3] * np.cos(heading) + rear[:, 4] * np.sin(heading)
         rel = rear[:, 2] - heading
         half_across = 0.5 * (CAR_LENGTH * np.abs(np.sin(rel)) + CAR_WIDTH * np.abs(np.cos(rel)))
         self._for_drivers = (s, offset, heading, v_along, half_across, rear[:, :3])
         self._motion = (poses[:, 0], poses[:, 1], np.hypot(rear[:, 3], rear[:, 4]))
+
+    def _observe(self, steer, brake, grip_use):
+        """SCR's readings of our car and the 29 values, from where _follow_cars left it."""
+        car, (x, y, yaw), poses = self._cars[0], self._poses[0], self._poses
+        track_pos = self._offset[0] / (0.5 * self.track.width)
+        angle = float(_wrap(self._heading[0] - yaw))
+        ranges = np.full(N_RANGEFINDERS, -1.0)                      # SCR's reading off it
+        if self._on_track[0]:
+            ranges = self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX)
+        sensor = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
+        if self.n_opponents:
+            sensor = opponents_sensor(x, y, yaw, poses[1:, 0], poses[1:, 1])
         speed_x, speed_y, wheel_spin = car_readings(car, brake)
-        dist_raced = float(self._race[0] - self._race_start)
-        self._progress[self._steps % len(self._progress)] = dist_raced
         laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM
         info = {
-            "angle": angle, "track": self._ranges, "trackPos": float(track_pos),
+            "angle": angle, "track": ranges, "trackPos": float(track_pos),
             "speedX": speed_x * MS_TO_KMH, "speedY": speed_y * MS_TO_KMH, "speedZ": 0.0,
             "wheelSpinVel": np.array(wheel_spin), "rpm": scr_rpm, "gear": car.gear,
-            "distRaced": dist_raced, "distFromStart": float(s[0]), "lap": len(laps),
+            "distRaced": float(self._race[0] - self._race_start),
+            "distFromStart": float(self._s[0]), "lap": len(laps),
             "curLapTime": self._time - self._lap_start[0],
             "lastLapTime": laps[-1] if laps else 0.0, "lap_times": list(laps),
             "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
             "opponents": sensor, "damage": float(self._damage[0]),
             "pose": (float(x), float(y), float(_wrap(yaw))),
             "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
-                                              self._damage[0] - self._damage_seen,
-                                              gap_ahead(sensor), **self.reward_kwargs),
+                                              **self.reward_kwargs),
             "grip_use": grip_use,
         }
         if self.n_opponents:
             info.update(opponent_poses=np.column_stack((poses[1:, :2], _wrap(poses[1:, 2]))),
                         race_distances=self._race.copy(), collisions=self._collisions)
-        obs = scaled_observation(angle, self._ranges, track_pos, info["speedX"], info["speedY"],
+        obs = scaled_observation(angle, ranges, track_pos, info["speedX"], info["speedY"],
                                  0.0, wheel_spin, scr_rpm)
-        if self.observe_opponents:            # the reference client's scaling: 1 = no car
-            obs = np.concatenate((obs, (sensor / OPPONENT_NONE).astype(np.float32)))
         return obs, info
 
     def _count_laps(self, ds):
@@ -1499,13 +1454,12 @@ class TorcsEnv(gym.Env):
                 "backwards": math.cos(info["angle"]) < 0.0,
                 "no_progress": (self._steps >= self._window
                                 and info["distRaced"] - window_ago < self._min_progress_m),
-                "collision": self.end_on_contact and info.get("collisions", 0) > 0,
                 "max_laps": self.max_laps is not None and info["lap"] >= self.max_laps,
                 "max_steps": self._steps >= self.max_steps}
         reason = next((name for name, ended in ends.items() if ended), None)
         if reason is not None:
             info["end_reason"] = reason
-        terminated = reason in END_REASONS[:4]
+        terminated = reason in END_REASONS[:3]
         return terminated, reason is not None and not terminated
 
 
@@ -1513,54 +1467,44 @@ class TorcsEnv(gym.Env):
 
 
 class TopDownRenderer:
-    """Top-down RGB frames (PIL): the track (a quad per piece), cars (ours blue, others orange,
-    as in the paper's Figure 4), our rays; view "track" north-up, "car" 120 m round ours."""
+    """Top-down RGB frames (PIL), north up: the track (a quad per piece), the cars (ours blue,
+    the others orange, as in the paper's Figure 4) and our rays."""
 
     GRASS, TARMAC, EDGE = (58, 110, 52), (96, 96, 100), (235, 235, 235)
     CAR, OTHER_CAR, RAY = (30, 90, 220), (245, 130, 30), (250, 200, 40)
 
-    def __init__(self, track, size, view):
+    def __init__(self, track, size):
         from PIL import Image, ImageDraw     # only needed to render
-        self._image, self._draw, self._figure, self._background = Image, ImageDraw, None, None
-        self.track, self.size, self.view = track, size, view
+        self._draw, self._figure, self.size = ImageDraw, None, size
         edges = np.concatenate((track.left, track.right))
         span = float((edges.max(axis=0) - edges.min(axis=0)).max())
         self._origin, self._scale = edges.min(axis=0) - 0.04 * span, size / (1.08 * span)
-
-    def _frame(self, origin, scale):
-        """The track's pieces seen from origin (m) at scale (px/m): (image, world -> px)."""
-        img, track = self._image.new("RGB", (self.size, self.size), self.GRASS), self.track
-        def px(points):                              # world (m) -> pixels, y up
-            q = ((np.reshape(points, (-1, 2)) - origin) * scale).tolist()
-            return [(u, self.size - v) for u, v in q]
-        draw, nxt = self._draw.Draw(img), np.roll(np.arange(len(track.s)), -1)
-        seen = np.all(np.abs(track.centerline - origin - 0.5 * self.size / scale)
-                      < self.size / scale, axis=1)
-        for i, j in zip(np.flatnonzero(seen | seen[nxt]), nxt[seen | seen[nxt]]):
-            draw.polygon(px([track.left[i], track.left[j], track.right[j], track.right[i]]),
-                         fill=self.TARMAC)
+        self._background = Image.new("RGB", (size, size), self.GRASS)
+        draw, width = ImageDraw.Draw(self._background), max(1, round(0.3 * self._scale))
+        for i, j in zip(range(len(track.s)), np.roll(np.arange(len(track.s)), -1)):
+            draw.polygon(self._px([track.left[i], track.left[j], track.right[j],
+                                   track.right[i]]), fill=self.TARMAC)
             for edge in (track.left, track.right):
-                draw.line(px([edge[i], edge[j]]), fill=self.EDGE, width=max(1, round(0.3 * scale)))
-        return img, px
+                draw.line(self._px([edge[i], edge[j]]), fill=self.EDGE, width=width)
+
+    def _px(self, points):
+        """World points (m) -> pixels, y up."""
+        q = ((np.reshape(points, (-1, 2)) - self._origin) * self._scale).tolist()
+        return [(u, self.size - v) for u, v in q]
 
     def draw(self, poses, angles_deg, ranges):
         """An (size, size, 3) uint8 frame; poses: (x, y, yaw) of each car's CG, ours first."""
         x, y, yaw = poses[0]
-        if self.view == "track":
-            self._background = self._background or self._frame(self._origin, self._scale)
-            (img, px), scale = self._background, self._scale
-            img = img.copy()
-        else:
-            scale = self.size / 120.0
-            img, px = self._frame(np.array([x, y]) - 60.0, scale)
+        img = self._background.copy()
         draw = self._draw.Draw(img)
         if ranges[0] >= 0:                                   # off the track they read -1
             rays = yaw - np.radians(angles_deg)              # SCR's angles run clockwise
-            for end in px(np.column_stack((x + ranges * np.cos(rays), y + ranges * np.sin(rays)))):
-                draw.line(px([x, y]) + [end], fill=self.RAY, width=1)
-        grow = max(1.0, 10.0 / (CAR_LENGTH * scale))        # at least 10 px long, to be seen
+            ends = np.column_stack((x + ranges * np.cos(rays), y + ranges * np.sin(rays)))
+            for end in self._px(ends):
+                draw.line(self._px([x, y]) + [end], fill=self.RAY, width=1)
+        grow = max(1.0, 10.0 / (CAR_LENGTH * self._scale))  # at least 10 px long, to be seen
         for k in reversed(range(len(poses))):                # ours on top
-            draw.polygon(px(car_corners(0.0, 0.0, poses[k][2]) * grow + poses[k][:2]),
+            draw.polygon(self._px(car_corners(0.0, 0.0, poses[k][2]) * grow + poses[k][:2]),
                          fill=self.CAR if k == 0 else self.OTHER_CAR)
         return np.asarray(img, dtype=np.uint8)
 

@@ -139,7 +139,8 @@ class Evaluator:
     def evaluate(self, agent, env_steps, episode, save_checkpoint, t0):
         t = time.perf_counter()
         train_s = round(t - t0 - self.overhead_s, 1)
-        m, _ = train.run_episode(self.env, agent, train.episode_seed(self.cfg.seed, -1))
+        m, _ = train.run_episode(self.env, agent,
+                                 train.episode_seed(self.cfg.seed, train.ALONE_EPISODE))
         self.rows.append({"env_steps": env_steps, "laps": m["laps"], "train_s": train_s,
                           "best_lap_s": m["best_lap_s"], "distance_m": round(m["distance_m"], 1),
                           "end_reason": m["end_reason"]})
@@ -222,25 +223,26 @@ def run_sb3(run_dir, cfg, learner, steps):
 
 
 # -------- The figures of a finished set of runs -------------------------------------------------
-def summary(rows, target):
-    """Steps and training seconds to the first greedy lap, and to the first within target s;
-    the best lap; how many evaluations lapped; whether the last did."""
+def summary(rows, within_s):
+    """Steps and training seconds to the first greedy lap, and to the first of at most
+    within_s seconds; the best lap; how many evaluations lapped; whether the last did."""
     def first(ok):
         row = next((r for r in rows if ok(r)), None)
         return (int(row["env_steps"]), row["train_s"]) if row else None
     laps = [r["best_lap_s"] for r in rows if r["laps"] >= 1]
     return {"first lap": first(lambda r: r["laps"] >= 1),
-            "first within 1.1x best": first(lambda r: r["laps"] >= 1 and r["best_lap_s"] <= target),
+            "first within 1.1x best": first(lambda r: r["laps"] >= 1
+                                            and r["best_lap_s"] <= within_s),
             "best lap s": min(laps, default=None), "lapped": f"{len(laps)}/{len(rows)}",
             "laps at the end": rows[-1]["laps"] >= 1,
             "steps": int(rows[-1]["env_steps"])}
 
 
 def table(runs):
-    """Markdown rows of runs {(learner, seed): rows}; the 1.1x target is over all of them."""
+    """Markdown rows of runs {(learner, seed): rows}; 1.1x the best lap of all of them."""
     best = min((r["best_lap_s"] for rows in runs.values() for r in rows if r["laps"] >= 1),
                default=float("inf"))
-    out = [f"(best lap of any run: {best:.1f} s; target {1.1 * best:.1f} s)\n",
+    out = [f"(best lap of any run: {best:.1f} s; 1.1x it: {1.1 * best:.1f} s)\n",
            "| learner | seed | first greedy lap: steps (min) | first within 1.1x best: steps "
            "(min) | best lap s | evaluations lapped | laps at the end | steps run |",
            "|---|---|---|---|---|---|---|---|"]

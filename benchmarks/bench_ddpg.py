@@ -7,11 +7,15 @@ update's time goes.
     /tmp/sb3venv/bin/python benchmarks/bench_ddpg.py
 
 Without SB3 installed it measures this agent only. Task: gymnasium Pendulum-v1 (a ~10 us step,
-so the agent's cost is what is measured); batch 32; actor 300/600; Gaussian exploration noise
-for both. Two SB3 critics are timed: qf=[300, 600, 600] does the same arithmetic as ours (our
-critic's merge layer plus its third 600 layer), and qf=[300, 600] is SB3's own "300/600" critic,
-which skips the 600x600 layer and so does about a third of the critic's arithmetic.
+so the agent's cost is what is measured; ours sees its torque rescaled to [-1, 1], as
+pendulum_ddpg.make_env, which costs nothing measurable); batch 32; actor 300/600; Gaussian
+exploration noise of 0.2 N m for both. Two SB3 critics are timed: qf=[300, 600, 600] does the
+same arithmetic as ours (our critic's merge layer plus its third 600 layer), and qf=[300, 600]
+is SB3's own "300/600" critic, which skips the 600x600 layer and so does about a third of the
+critic's arithmetic.
 Each round times every contestant for --steps steps in turn; medians over --rounds rounds.
+
+    python benchmarks/bench_ddpg.py --steps 20 --rounds 1 --threads 1 --profile-updates 5  # smoke
 """
 import argparse
 import statistics
@@ -25,6 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ddpg import DDPG  # noqa: E402
+from pendulum_ddpg import PENDULUM, make_env  # noqa: E402  (this folder: the script's)
 
 WARMUP = 200
 
@@ -33,8 +38,11 @@ class Ours:
     name = "ddpg.py"
 
     def __init__(self, seed=0):
-        self.env = gym.make("Pendulum-v1")
-        self.agent = DDPG(3, self.env.action_space, noise="gaussian", seed=seed, num_threads=0)
+        self.env = make_env()
+        # Gaussian noise of 0.1 x the half range, 0.2 N m as SB3's below; noise_mu, theta and
+        # sigma (unused by it) one per action, as DDPGConfig wants
+        noise = {k: PENDULUM[k] for k in ("noise", "noise_mu", "noise_theta", "noise_sigma")}
+        self.agent = DDPG(3, self.env.action_space, seed=seed, num_threads=0, **noise)
         self.obs, _ = self.env.reset(seed=seed)
         self.run(WARMUP)
 
@@ -120,8 +128,9 @@ def profile_update(threads, updates=100):
     for _ in range(1000):
         agent.act(obs, explore=True)
     act_ms = (time.perf_counter() - t0)
+    profiled = batches[:50]
     with profile(activities=[ProfilerActivity.CPU]) as prof:
-        for b in batches[:50]:
+        for b in profiled:
             agent.update(b)
     events = prof.key_averages()
     total = sum(e.self_cpu_time_total for e in events)
@@ -131,9 +140,9 @@ def profile_update(threads, updates=100):
     for label, names in CATEGORIES:
         t = sum(e.self_cpu_time_total for e in events if e.key in names)
         seen += t
-        print(f"  {label:32s} {100 * t / total:5.1f}%  {t / 50 / 1e3:6.2f} ms")
+        print(f"  {label:32s} {100 * t / total:5.1f}%  {t / len(profiled) / 1e3:6.2f} ms")
     print(f"  {'everything else (small ops,':32s} {100 * (total - seen) / total:5.1f}%  "
-          f"{(total - seen) / 50 / 1e3:6.2f} ms\n  {' autograd and Python)':32s}")
+          f"{(total - seen) / len(profiled) / 1e3:6.2f} ms\n  {' autograd and Python)':32s}")
 
 
 def main():
@@ -141,7 +150,11 @@ def main():
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--profile-updates", type=int, default=100, help="updates timed per thread "
+                   "count (the first 50 of them profiled)")
     args = p.parse_args()
+    if min(args.steps, args.rounds, args.profile_updates, *args.threads) < 1:
+        p.error("--steps, --rounds, --threads and --profile-updates must be at least 1")
     try:
         import stable_baselines3
         with_sb3 = True
@@ -152,7 +165,7 @@ def main():
     for threads in args.threads:
         compare(threads, args.steps, args.rounds, with_sb3)
     for threads in args.threads:
-        profile_update(threads)
+        profile_update(threads, args.profile_updates)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """Environment speed against the learner it feeds: a TorcsEnv step against one DDPG update.
 
-Training is bound by the updates (one or more per environment step), so the simulator is fast
-enough when a step costs a small share of an update. Targets: a training-mode step at most 10%
-of one DDPG update (batch 32, 300/600 networks), a compete-mode step (9 opponents) at most 25%.
-The three are timed in one run, in interleaved repeats; the figures are medians over repeats.
+Training is bound by the updates (train.py makes 3 per environment step), so what matters is
+the share of one DDPG update (batch 32, 300/600 networks) that a step costs: a training-mode
+step, alone, and a compete-mode step (torcs_env.PAPER_FIELD, 9 opponents). The three are timed
+in one run, in interleaved repeats; the figures are medians over repeats.
 
     python benchmarks/bench_env.py [--steps 400] [--updates 50] [--repeats 7]
 """
@@ -50,7 +50,7 @@ def main(argv=None):
     if min(args.steps, args.updates, args.repeats) < 1:
         p.error("--steps, --updates and --repeats must be positive")
 
-    train, compete = TorcsEnv(), TorcsEnv(mode="compete")
+    train, compete = TorcsEnv(), TorcsEnv(mode="compete")     # compete: PAPER_FIELD
     agent = DDPG(29, train.action_space, seed=0, num_threads=1)  # train.py's threads
     obs, _ = train.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -70,10 +70,10 @@ def main(argv=None):
     print(f"{args.repeats} interleaved repeats, medians:")
     for name, t in median.items():
         print(f"  {name:<20} {t * 1e6:9.1f} us")
-    for name, target in (("training-mode step", 0.10), ("compete-mode step", 0.25)):
+    for name in ("training-mode step", "compete-mode step"):
         each = sorted(s / u for s, u in zip(times[name], times["DDPG update"]))
-        print(f"  {name} / DDPG update = {median[name] / median['DDPG update']:.3f} (target "
-              f"<= {target:.2f}; per repeat {each[0]:.3f} .. {each[-1]:.3f})")
+        print(f"  {name} / DDPG update = {median[name] / median['DDPG update']:.3f} (per "
+              f"repeat {each[0]:.3f} .. {each[-1]:.3f})")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ some lane's band, and drivers lift for it); its episode ends there, the simulati
 also reports how far the opponent strayed from the axis (|trackPos| > 1 is off the tarmac),
 to show the driver stays on the track, and any contact with ours.
 
-    python benchmarks/opponents.py [--laps 3] [--track aalborg|PATH]
+    python benchmarks/opponents.py [--laps 3] [--track aalborg|PATH] [--skills novice rookie]
 
 On Aalborg it also prints TORCS's robots' lap times, measured in real TORCS, which the levels
 are set against (results/real_torcs.json, written by benchmarks/real_torcs.py).
@@ -26,9 +26,8 @@ ROBOTS = Path(__file__).resolve().parents[1] / "results" / "real_torcs.json"
 
 def drive_alone(skill, laps, track):
     """(lap times, largest |trackPos|, contacts with ours) of one opponent of this skill."""
-    env = E.TorcsEnv(track=track, mode="compete", n_opponents=1, start_position=2,
-                     opponent_skills=[skill], grid_jitter_m=0.0, no_progress_kmh=0.0,
-                     max_steps=100000)
+    env = E.TorcsEnv(track=track, mode="compete", opponent_skills=(skill,), start_position=2,
+                     grid_jitter_m=0.0, no_progress_kmh=0.0, max_steps=100000)
     _, info = env.reset(seed=0)
     worst_pos, steps = 0.0, 0
     while len(env.opponent_lap_times[0]) < laps and steps < 100000:
@@ -43,14 +42,19 @@ def drive_alone(skill, laps, track):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--laps", type=int, default=3)
-    p.add_argument("--track", default="aalborg")
+    p.add_argument("--track", default="aalborg", help="'aalborg' or a TORCS track XML file")
+    p.add_argument("--skills", nargs="+", choices=E.SKILL_NAMES, default=E.SKILL_NAMES,
+                   help="these levels only (default: all)")
     args = p.parse_args(argv)
     if args.laps < 2:
         p.error("--laps must be at least 2 (the second lap is the flying lap)")
-    track = None if args.track == "aalborg" else args.track
+    try:
+        track = E.load_track(args.track)
+    except (OSError, ValueError) as e:
+        p.error(f"--track {args.track}: {e}")
     print(f"{'skill':<10} {'grip':>5} {'brake':>5} {'react s':>7}    top  lane  flying lap s  "
           f"all laps s                max |trackPos|")
-    for skill in E.SKILLS:
+    for skill in (k for k in E.SKILLS if k.name in args.skills):
         times, worst, contacts = drive_alone(skill.name, args.laps, track)
         lane = f"{skill.lane:>4}"
         flying = f"{times[1]:12.1f}" if len(times) > 1 else f"{'-':>12}"

@@ -3,10 +3,13 @@ learns at all, away from the driving simulator.
 
     python benchmarks/pendulum_ddpg.py                  # 20000 steps, seed 0, 10 greedy episodes
     python benchmarks/pendulum_ddpg.py --seeds 0 1 2    # one line per seed, then the median
+    python benchmarks/pendulum_ddpg.py --steps 300 --learning-starts 100 --eval-episodes 1  # smoke
 
-Published DDPG (RL Baselines3 Zoo) reaches a mean return of about -152 after 20000 steps;
--200 or better is the bar. Hyperparameters are §4.1's except those in PENDULUM below, which
-Pendulum needs (each with its reason); a ``--set name=value`` overrides any DDPGConfig field.
+For comparison, published DDPG (RL Baselines3 Zoo) reports a mean return of about -152 after
+20000 steps. Hyperparameters are §4.1's except those in PENDULUM below, which Pendulum needs
+(each with its reason); a ``--set name=value`` overrides any DDPGConfig field. ddpg.DDPG takes
+Figure 2's action space, whose first action is in [-1, 1]: the torque, in [-2, 2] N m, is
+rescaled to it (make_env).
 """
 import argparse
 import statistics
@@ -30,7 +33,18 @@ PENDULUM = {
     "tau": 0.005,
     # One-dimensional torque, symmetric bounds: plain Gaussian noise, 0.1 x half-range (0.2 N m).
     "noise": "gaussian",
+    # DDPGConfig wants the "reference" noise's mu, theta, sigma, one per action, even when the
+    # noise is Gaussian and never reads them; its defaults are TORCS's three actions'. For the one
+    # torque in [-1, 1] (used with --set noise=reference): a pull toward 0 at theta 0.6 with
+    # sigma 0.3 x half range, ddpg.py's former choice for a symmetric action it had no table for.
+    "noise_mu": (0.0,), "noise_theta": (0.6,), "noise_sigma": (0.3,),
 }
+
+
+def make_env():
+    """Pendulum-v1 with its torque rescaled to [-1, 1], the range of the actor's tanh head
+    (float32 bounds, as the space's own: float64 ones make gymnasium warn of lost precision)."""
+    return gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), np.float32(-1), np.float32(1))
 
 
 def evaluate(agent, env, episodes, seed):
@@ -47,7 +61,7 @@ def evaluate(agent, env, episodes, seed):
 
 
 def run(seed, steps, learning_starts, eval_episodes, overrides):
-    env = gym.make("Pendulum-v1")
+    env = make_env()
     agent = DDPG(env.observation_space.shape[0], env.action_space,
                  **{**PENDULUM, **overrides, "seed": seed})
     env.action_space.seed(seed)
@@ -64,7 +78,7 @@ def run(seed, steps, learning_starts, eval_episodes, overrides):
         if t >= learning_starts:
             agent.update(agent.buffer.sample(agent.config.batch_size))
     train_s = time.perf_counter() - t0
-    returns = evaluate(agent, gym.make("Pendulum-v1"), eval_episodes, seed=10_000 + seed)
+    returns = evaluate(agent, make_env(), eval_episodes, seed=10_000 + seed)
     return float(np.mean(returns)), float(np.std(returns)), train_s, agent.config
 
 
@@ -76,7 +90,10 @@ def parse_set(items):
         if name not in names or not value:
             raise SystemExit(f"--set {item!r}: expected name=value with a DDPGConfig field name")
         kind = type(getattr(DDPGConfig(), name))
-        out[name] = value if kind is str else (value == "True" if kind is bool else kind(value))
+        if kind is tuple:       # noise_mu=0.1 (one action): a tuple of comma-separated numbers
+            out[name] = tuple(float(v) for v in value.split(","))
+        else:
+            out[name] = value if kind is str else (value == "True" if kind is bool else kind(value))
     return out
 
 
@@ -87,8 +104,14 @@ def main():
     p.add_argument("--learning-starts", type=int, default=1_000)
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE")
+    # one thread, as train.py: torch's default, one per core, spins while it waits and slows
+    # (and is slowed by) anything else running on the other cores
+    p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     args = p.parse_args()
-    overrides = parse_set(args.set)
+    if min(args.steps, args.eval_episodes) < 1 or args.learning_starts < 0 or args.threads < 0:
+        p.error("--steps and --eval-episodes must be at least 1, --learning-starts and "
+                "--threads at least 0")
+    overrides = {"num_threads": args.threads, **parse_set(args.set)}
     means = []
     for seed in args.seeds:
         mean, std, train_s, cfg = run(seed, args.steps, args.learning_starts,

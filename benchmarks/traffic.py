@@ -1,23 +1,26 @@
-"""Beyond the paper: the traffic actor (train.py --traffic) against the paper-faithful one, side
-by side on the same race grids.
+"""Beyond the paper: the traffic actor (python traffic.py) against the paper's actor, side by
+side on the same race grids.
 
     python benchmarks/traffic.py [--actors results/actor_aalborg.pt results/actor_traffic.pt ...]
                                  [--races 10] [--gif]
 
-Each actor races from 5th, 3 laps, on the grids seeded 1000.. (train.py --eval --seed 1000
---eval-episodes N, as benchmarks/train_seeds.py's races: seeds no training used), against both
-fields: train.PAPER_FIELD (the slower levels) and TorcsEnv's default (every level). Each
-evaluation also drives the actor alone from the line first (2 laps). Per actor and field: our
-collisions per race (median), races finished (3 laps, not off the track or backwards), how
-the races ended, places, leading after at most 2 laps; alone, the best lap; and when our
-collisions came (in the first 20 s, the start and first corners) and where the car nearest
-ours was then (ahead of it, beside it, behind it); in the races that ended without progress,
-where the cars near ours were when it stopped. The first two actors are drawn per race in
-results/traffic.png; --gif writes the second actor's first race as results/traffic_race.gif.
-Tables in results/traffic.md; the races' folders in RUNS/traffic-races/.
+Each actor races from 5th, 3 laps, on the grids seeded 1000.. (``--eval --seed 1000
+--eval-episodes N`` of train.py, or of traffic.py for an actor that sees the cars: seeds no
+training used), against both fields: torcs_env.PAPER_FIELD (the slower levels) and
+default_field(9) (every level). Each evaluation also drives the actor alone from the line
+first (2 laps). Per actor and field: our collisions per race (median), races finished (3
+laps), how the races ended, places, leading after at most 2 laps; alone, the best lap; when
+our collisions came (in the first 20 s, the start and first corners) and where the car
+nearest ours was then (ahead of it, beside it, behind it); in the races that ended without
+progress, where the cars near ours were when it stopped. The first two actors are drawn per
+race in results/traffic.png; --gif writes the second actor's first race as
+results/traffic_race.gif. Tables in results/traffic.md; the races' folders in
+runs/traffic-races/.
 """
 import argparse
+import contextlib
 import hashlib
+import io
 import json
 import statistics
 import sys
@@ -29,11 +32,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import plot  # noqa: E402
+import traffic  # noqa: E402
 import train  # noqa: E402
-from torcs_env import CAR_LENGTH, default_field  # noqa: E402
-from train_seeds import RACE_SEEDS, markdown, race_grids  # noqa: E402
+from ddpg import DDPG  # noqa: E402
+from torcs_env import CAR_LENGTH, PAPER_FIELD, default_field, load_track  # noqa: E402
+from train_seeds import RACE_SEEDS, markdown  # noqa: E402
 
-FIELDS = {"paper field": ",".join(train.PAPER_FIELD), "default field": ",".join(default_field(9))}
+FIELDS = {"paper field": ",".join(PAPER_FIELD), "default field": ",".join(default_field(9))}
 EARLY_S = 20.0      # s: the start and the first corners, where the field is still bunched
 STALL_NEAR_M = 15.0  # m: a car this near ours when it stopped was one it waited for
 
@@ -49,7 +54,13 @@ def races(actor, field, n, runs_dir):
     by the file's content hash, so that files of the same name never share one."""
     digest = hashlib.sha256(actor.read_bytes()).hexdigest()[:12]
     out = runs_dir / f"{actor.stem}-{digest}-{field.replace(' ', '-')}"
-    return race_grids(actor, n, out, FIELDS[field])
+    sees_cars = DDPG.read_file(actor, DDPG.ACTOR_FILE)["obs_dim"] > traffic.ROAD_INPUTS
+    with contextlib.redirect_stdout(io.StringIO()):        # the tables only
+        (traffic if sees_cars else train).main(
+            ["--eval", str(actor), "--mode", "compete", "--seed", str(RACE_SEEDS),
+             "--eval-episodes", str(n), "--run-dir", str(out), "--opponents", FIELDS[field]])
+    folders = [out / f"eval{i}" for i in range(n)] if n > 1 else [out]
+    return [json.loads((d / "summary.json").read_text()) for d in folders], folders
 
 
 def where_is(pose, xy):
@@ -121,12 +132,12 @@ def figure(rows, path):
             ax_row[0].bar(x + (k - 0.5) * 0.4, r["collisions"], 0.4, color=colour, label=r["actor"])
             ax_row[1].bar(x + (k - 0.5) * 0.4, r["final P"], 0.4, color=colour, label=r["actor"])
         ax_row[0].set(ylabel=f"{field_rows[0]['field']}\ncollisions in the race")
-        ax_row[1].set(ylabel="final place (1 = won)", ylim=(len(train.PAPER_FIELD) + 1.5, 0.5))
+        ax_row[1].set(ylabel="final place (1 = won)", ylim=(len(PAPER_FIELD) + 1.5, 0.5))
     for ax in axes[1]:
         ax.set(xlabel=f"race grid (seed {RACE_SEEDS} + k)", xticks=x)
     axes[0][0].legend()
-    fig.suptitle("Racing in traffic: the paper-faithful actor and the traffic actor on the same "
-                 "grids, 3 laps from 5th")
+    fig.suptitle("Racing in traffic: the paper's actor and the traffic actor on the same grids, "
+                 "3 laps from 5th")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -152,13 +163,14 @@ def main(argv=None):
                 first_race = folders[0]
     text = markdown(rows)
     train.save(ROOT / "results" / "traffic.md",
-               "# The paper-faithful and the traffic actor on the same grids\n\n" + text)
+               "# The paper's actor and the traffic actor on the same grids\n\n"
+               f"`python benchmarks/traffic.py --races {a.races}`\n\n" + text)
     figure([r for r in rows if r["actor"] in (label(a.actors[0]), label(a.actors[1]))],
            ROOT / "results" / "traffic.png")
     if a.gif:
-        run = plot.read_run(first_race)
-        plot.race_gif(train.load_track(run["cfg"].track), run["race"], run["cfg"].control_dt,
-                      ROOT / "results" / "traffic_race.gif")
+        cfg = json.loads((first_race / "config.json").read_text())
+        plot.race_gif(load_track(cfg["track"]), dict(np.load(first_race / "eval_race.npz")),
+                      cfg["control_dt"], ROOT / "results" / "traffic_race.gif")
     print(text + "\n(results/traffic.md, results/traffic.png)")
 
 

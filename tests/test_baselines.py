@@ -43,10 +43,10 @@ def test_an_ablation_stops_after_five_lapping_evaluations_in_a_row():
 
 
 def test_the_summary_counts_from_the_evaluations():
-    s = baselines.summary(rows_lapping([0, 0, 1, 0, 1, 1]), target=112.0)
+    s = baselines.summary(rows_lapping([0, 0, 1, 0, 1, 1]), within_s=112.0)
     assert s["first lap"] == (3000, 90.0)                # the 3rd evaluation: 120 s
     assert s["first within 1.1x best"] == (5000, 150.0)  # 110 s, the first under 112
     assert s["best lap s"] == 105.0
     assert s["lapped"] == "3/6" and s["laps at the end"] and s["steps"] == 6000
-    none = baselines.summary(rows_lapping([0, 0]), target=np.inf)
+    none = baselines.summary(rows_lapping([0, 0]), within_s=np.inf)
     assert none["first lap"] is None and none["best lap s"] is None and not none["laps at the end"]

@@ -79,7 +79,9 @@ def test_ours_starts_fifth_on_torcs_grid():
     assert offset[0] == pytest.approx(-5 / 3) and (offset > 0).sum() == 5
     assert np.all(np.abs(np.abs(offset) - 5 / 3) <= 0.2 + 1e-9)
     assert info["collisions"] == 0 and info["damage"] == 0.0
-    assert sorted(env.opponent_skills) == sorted(E.default_field(9))
+    # §4.2's field, slower than our car: 3 amateurs, 3 rookies, 3 novices, shuffled over the grid
+    assert sorted(env.opponent_skills) == ["amateur"] * 3 + ["novice"] * 3 + ["rookie"] * 3
+    assert E.PAPER_FIELD == ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
     _, info = compete(start_position=1).reset(seed=0)
     assert info["racePos"] == 1 and info["race_distances"][0] == pytest.approx(-10.0)
 
@@ -137,59 +139,30 @@ def test_opponents_sensor_sectors_run_clockwise():
     np.testing.assert_allclose(out, expected)
 
 
-def test_opponents_sensor_in_info_and_rangefinders_see_cars_only_when_asked():
-    for see in (False, True):
-        env = compete(opponents_see=see)
-        env.reset(seed=1)
-        hold_still(env)
-        place(env, 0, 40.0, 0.0)                           # on the start straight
-        place(env, 1, 60.0, -0.5)                          # 20 m ahead, 1.4 deg to the right
-        place(env, 2, 30.0, 3.0)                           # behind, to the left
-        for k in range(3, 10):
-            place(env, k, 600.0 + 20 * k, 0.0)
-        info = env.step([0.0, 0.0, 1.0])[4]
-        x, y, yaw = info["pose"]
-        ox, oy = info["opponent_poses"][1, :2]             # car 2, behind-left: its sector by
-        clockwise = (math.degrees(yaw - math.atan2(oy - y, ox - x)) + 180.0) % 360.0
-        assert info["opponents"][int(clockwise // 10)] == pytest.approx(math.hypot(ox - x,
-                                                                                   oy - y))
-        assert info["opponents"][18] == pytest.approx(math.hypot(20.0, 0.5), abs=1e-3)  # [0, 10)
-        edges = env.track.rangefinders(x, y, yaw, env.angles_deg)
-        if see:                              # the 0-degree ray stops at the car's rear bumper
-            assert info["track"][9] == pytest.approx(20.0 - E.CAR_LENGTH / 2, abs=0.05)
-            assert np.all(info["track"] <= edges) and edges[9] > 30.0
-        else:
-            np.testing.assert_array_equal(info["track"], edges)
+def test_opponents_sensor_in_info_and_rangefinders_see_only_the_edges():
+    env = compete()
+    env.reset(seed=1)
+    hold_still(env)
+    place(env, 0, 40.0, 0.0)                           # on the start straight
+    place(env, 1, 60.0, -0.5)                          # 20 m ahead, 1.4 deg to the right
+    place(env, 2, 30.0, 3.0)                           # behind, to the left
+    for k in range(3, 10):
+        place(env, k, 600.0 + 20 * k, 0.0)
+    info = env.step([0.0, 0.0, 1.0])[4]
+    x, y, yaw = info["pose"]
+    ox, oy = info["opponent_poses"][1, :2]             # car 2, behind-left: its sector by
+    clockwise = (math.degrees(yaw - math.atan2(oy - y, ox - x)) + 180.0) % 360.0
+    assert 0 <= clockwise // 10 < 9                    # behind, on our left
+    assert info["opponents"][int(clockwise // 10)] == pytest.approx(math.hypot(ox - x, oy - y))
+    assert info["opponents"][18] == pytest.approx(math.hypot(20.0, 0.5), abs=1e-3)  # [0, 10)
+    assert np.sum(info["opponents"] < 200.0) == 2
+    # SCR's track sensor sees the edges alone: the 0-degree ray passes the car 20 m ahead
+    edges = env.track.rangefinders(x, y, yaw, env.angles_deg)
+    np.testing.assert_array_equal(info["track"], edges)
+    assert edges[9] > 30.0
     assert E.TorcsEnv().reset(seed=0)[1]["opponents"].tolist() == [200.0] * 36
 
 
-def test_observe_opponents_appends_the_36_sectors_over_200_to_the_29_values():
-    plain, seeing = E.TorcsEnv(), E.TorcsEnv(observe_opponents=True)
-    assert seeing.observation_space.shape == (65,)
-    for options in (None, {"start_s": 900.0, "start_speed_kmh": 90.0}):   # alone: no car, 1.0
-        a, b = plain.reset(seed=3, options=options)[0], seeing.reset(seed=3, options=options)[0]
-        for _ in range(5):
-            np.testing.assert_array_equal(b[:29], a)
-            assert b.dtype == np.float32 and np.all(b[29:] == 1.0)
-            assert seeing.observation_space.contains(b)
-            a, b = plain.step([0.1, 0.5, 0.0])[0], seeing.step([0.1, 0.5, 0.0])[0]
-    env = compete(observe_opponents=True)
-    env.reset(seed=1)
-    hold_still(env)
-    place(env, 0, 40.0, 0.0)
-    place(env, 1, 60.0, -0.5)                  # 20 m ahead, 1.4 deg right: sector [0, 10)
-    place(env, 2, 30.0, 3.0)                   # behind-left: sector [-180 + 10 k, -170 + 10 k)
-    for k in range(3, 10):
-        place(env, k, 600.0 + 20 * k, 0.0)
-    obs, _, _, _, info = env.step([0.0, 0.0, 1.0])
-    assert np.array_equal(obs[29:], (info["opponents"] / 200.0).astype(np.float32))
-    x, y, yaw = info["pose"]
-    ox, oy = info["opponent_poses"][1, :2]
-    k = int(((math.degrees(yaw - math.atan2(oy - y, ox - x)) + 180.0) % 360.0) // 10)
-    assert 0 <= k < 9                                          # behind, on our left
-    assert obs[29 + k] == pytest.approx(math.hypot(ox - x, oy - y) / 200.0, rel=1e-6)
-    assert obs[29 + 18] == pytest.approx(math.hypot(20.0, 0.5) / 200.0, abs=1e-5)
-    assert np.sum(obs[29:] < 1.0) == 2 and env.observation_space.contains(obs)
 
 
 def test_a_rolling_start_is_the_grid_moved_along_the_track_and_moving():
@@ -211,86 +184,21 @@ def test_a_rolling_start_is_the_grid_moved_along_the_track_and_moving():
         with pytest.raises(ValueError, match=message):
             rolling.reset(options=options)
     rolling.reset(seed=4)                      # the constructor's field again
-    assert sorted(rolling.opponent_skills) == sorted(E.default_field(9))
+    assert sorted(rolling.opponent_skills) == sorted(E.PAPER_FIELD)
 
 
-def test_the_contact_cost_charges_the_steps_damage_in_the_reward():
-    env = compete(reward_kwargs={"eta": 0.05})
-    env.reset(seed=0)
-    hold_still(env)
-    place(env, 0, 40.0, 0.0, speed=15.0)
-    place(env, 1, 52.0, 0.0)                    # a stopped car 12 m ahead: we hit it
-    for _ in range(20):
-        before = env._damage[0]
-        _, r, _, _, info = env.step([0.0, 1.0, 0.0])
-        rise = info["damage"] - before
-        terms = info["reward_terms"]
-        assert terms["contact"] == pytest.approx(-0.05 * rise)
-        assert r == pytest.approx(sum(terms.values()))
-        if rise > 0:
-            break
-    assert rise > 0 and terms["contact"] < 0
 
 
-def test_gap_ahead_is_the_bumper_gap_to_the_nearest_car_in_our_path():
-    yaw = 0.7                                  # heading; cars placed in our frame, then rotated
-    def gap(*cars):
-        along, left = np.array(cars, float).reshape(-1, 2).T
-        xs = along * math.cos(yaw) - left * math.sin(yaw)
-        ys = along * math.sin(yaw) + left * math.cos(yaw)
-        return E.gap_ahead(E.opponents_sensor(0.0, 0.0, yaw, xs, ys))
-    assert gap() == math.inf
-    assert gap((20.0, 0.0)) == pytest.approx(20.0 - E.CAR_LENGTH)       # dead ahead
-    assert gap((20.0, -1.0)) == pytest.approx(math.hypot(20, 1) - E.CAR_LENGTH)   # right
-    assert gap((20.0, 2.0)) == pytest.approx(math.hypot(20, 2) - E.CAR_LENGTH)    # left
-    assert gap((30.0, 6.0)) == math.inf        # a lane over: passing it touches nothing
-    # in the 10-20 degree sector: in our path if, at 10 degrees, within 1.94 + 0.5 m of our axis
-    sin10 = math.sin(math.radians(10))
-    assert math.hypot(13, 3) * sin10 < 2.44 < math.hypot(14.5, 3.9) * sin10
-    assert gap((13.0, 3.0)) < math.inf and gap((14.5, 3.9)) == math.inf
-    assert gap((-10.0, 0.0)) == math.inf       # behind
-    assert gap((0.5, 2.2)) == math.inf         # alongside, not ahead
-    assert gap((40.0, 0.0), (12.0, 1.0)) == pytest.approx(math.hypot(12, 1) - E.CAR_LENGTH)
-    assert gap((3.0, 0.0)) == 0.0              # overlapping: no negative gap
 
 
-def test_the_headway_cost_charges_closing_in_on_the_car_ahead():
-    env = compete(reward_kwargs={"zeta": 1.0})
-    env.reset(seed=0)
-    hold_still(env)
-    place(env, 0, 40.0, 0.0, speed=20.0)
-    place(env, 1, 70.0, 0.0)                    # a stopped car 30 m ahead
-    costs = []
-    for _ in range(5):
-        _, r, _, _, info = env.step([0.0, 1.0, 0.0])
-        ahead = math.hypot(*np.subtract(info["opponent_poses"][0, :2], info["pose"][:2]))
-        vx = info["speedX"] / 3.6
-        costs.append(-info["reward_terms"]["headway"])
-        assert costs[-1] == pytest.approx(max(0.0, vx - (ahead - E.CAR_LENGTH) / 0.5), abs=1e-6)
-        assert r == pytest.approx(sum(info["reward_terms"].values()))
-    assert costs[0] < costs[-1] and costs[-1] > 0
 
 
-def test_end_on_contact_terminates_at_our_first_collision_only():
-    ends = []
-    for end_on_contact in (False, True):
-        env = compete(end_on_contact=end_on_contact)
-        env.reset(seed=0)
-        hold_still(env)
-        place(env, 0, 40.0, 0.0, speed=15.0)
-        place(env, 1, 52.0, 0.0)                # a stopped car 12 m ahead: we hit it
-        for _ in range(20):
-            _, _, terminated, truncated, info = env.step([0.0, 1.0, 0.0])
-            if info["collisions"] or terminated or truncated:
-                break
-        ends.append((info["collisions"] > 0, terminated, info.get("end_reason")))
-    assert ends == [(True, False, None), (True, True, "collision")]
 
 
 # --- contact ---------------------------------------------------------------------------------------
 
 def test_contact_pushes_apart_damages_both_and_counts_one_collision():
-    env = compete(damage_penalty=True)
+    env = compete()
     env.reset(seed=0)
     hold_still(env)
     place(env, 0, 250.0, 0.0, speed=20.0)
@@ -299,11 +207,11 @@ def test_contact_pushes_apart_damages_both_and_counts_one_collision():
         place(env, k, 800.0 + 20 * k, 0.0)
     speeds = [72.0]
     for _ in range(15):                                    # full throttle into it
-        _, r, _, _, info = env.step([0.0, 1.0, 0.0])
+        info = env.step([0.0, 1.0, 0.0])[4]
         speeds.append(info["speedX"])
         if info["damage"] > 0:
             break
-    assert info["collisions"] == 1 and r == -1.0           # the reference's damage penalty
+    assert info["collisions"] == 1
     assert env._damage[1] == pytest.approx(info["damage"])     # both cars alike
     assert speeds[-1] < speeds[-2] - 15.0                  # the impact took > 15 km/h
     other = env._cars[1]
@@ -335,6 +243,78 @@ def test_no_two_cars_overlap_when_ours_rams_the_field():
     assert collisions > 0 and damage > 0                   # the check was exercised
 
 
+# Two car1-trb1s meeting: the impulse along the contact normal between equal masses m is
+# J = (m / 2)(1 + e) v_closing (e the restitution, 0.1): each car's velocity changes by J / m,
+# and each takes 0.1 damage points per N s of J (TORCS-like, torcs_env.DAMAGE_PER_NS).
+RESTITUTION_BY_HAND, POINTS_PER_NS = 0.1, 0.1
+
+
+@pytest.mark.parametrize("a_behind", [True, False])
+def test_a_contact_separates_the_cars_and_damages_both_by_the_impulse(a_behind, monkeypatch):
+    for mass in (1150.0, 2300.0):          # car1-trb1's mass, and twice it: the damage doubles
+        monkeypatch.setattr(E, "MASS", mass)
+        # the car behind (CG at x = 0) at 10 m/s runs 0.12 m into a stopped one (CG 4.40 m on)
+        behind, ahead = E.CarState(0.0, 0.0, 0.0, 10.0), E.CarState(4.40, 0.0, 0.0, 0.0)
+        cars = [behind, ahead] if a_behind else [ahead, behind]
+        damage = np.zeros(2)
+        touching, hit = E.collide(cars, [(0, 1)], set(), damage)
+        assert hit and touching == {(0, 1)}
+        j = 0.5 * mass * (1 + RESTITUTION_BY_HAND) * 10.0
+        np.testing.assert_allclose(damage, [POINTS_PER_NS * j] * 2, rtol=1e-12)
+        # momentum kept; after it the cars separate at e x the closing speed (they do not pull
+        # together, nor pass through each other)
+        assert behind.vx == pytest.approx(10.0 - j / mass) and ahead.vx == pytest.approx(j / mass)
+        assert ahead.vx - behind.vx == pytest.approx(RESTITUTION_BY_HAND * 10.0)
+        assert behind.vy == ahead.vy == 0.0
+        # and were pushed apart, to just clear of each other
+        gap = ahead.pose[0] - behind.pose[0] - E.CAR_LENGTH
+        assert 0.0 < gap < 0.01
+        assert E.rectangle_overlap(*behind.pose, *ahead.pose)[0] < 0.0
+        # moving apart already while overlapping: pushed apart, no impulse, no damage
+        behind, ahead = E.CarState(0.0, 0.0, 0.0, 2.0), E.CarState(4.40, 0.0, 0.0, 5.0)
+        damage = np.zeros(2)
+        touching, hit = E.collide([behind, ahead], [(0, 1)], set(), damage)
+        assert not hit and touching == {(0, 1)} and damage.tolist() == [0.0, 0.0]
+        assert (behind.vx, ahead.vx) == (2.0, 5.0)
+
+
+def test_only_contacts_of_ours_count_as_our_collisions():
+    env = compete()
+    env.reset(seed=0)
+    n, pushing = env.n_opponents, []
+
+    def drivers(*args):                    # every opponent brakes, but those in `pushing`
+        accel, brake = np.zeros(n), np.ones(n)
+        accel[pushing], brake[pushing] = 1.0, 0.0
+        return np.zeros(n), accel, brake
+    env._drivers.act = drivers
+    place(env, 0, 40.0, 0.0)               # ours, standing on the start straight
+    place(env, 1, 250.0, 0.0, speed=15.0)  # opponent 1 runs into opponent 2, stopped 12 m on
+    place(env, 2, 262.0, 0.0)
+    for k in range(3, 10):
+        place(env, k, 600.0 + 20 * k, 0.0)
+    pushing.append(0)
+    for _ in range(10):
+        info = env.step([0.0, 0.0, 1.0])[4]
+    # their contact is theirs: damage to both of them, none to ours, no collision of ours
+    assert env._damage[1] > 0 and env._damage[1] == pytest.approx(env._damage[2])
+    assert info["collisions"] == 0 and info["damage"] == 0.0
+    assert env._damage[3:].tolist() == [0.0] * 7
+    # now ours drives into opponent 3, stopped 15 m ahead of it: one collision of ours, charged
+    # to ours and to that car alone
+    pushing.clear()
+    before = env._damage.copy()
+    place(env, 0, 585.0, 0.0, speed=12.0)
+    place(env, 3, 600.0, 0.0)
+    for _ in range(15):
+        info = env.step([0.0, 1.0, 0.0])[4]
+        if info["collisions"]:
+            break
+    assert info["collisions"] == 1 and info["damage"] > 0
+    assert env._damage[3] - before[3] == pytest.approx(info["damage"])
+    np.testing.assert_array_equal(np.delete(env._damage - before, [0, 3]), 0.0)
+
+
 # --- the scripted drivers ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("seed, s0, offset", [(0, None, None), (1, None, None),
@@ -354,14 +334,14 @@ def test_every_opponent_gets_past_ours_stopped(seed, s0, offset):
     assert np.all(race[1:] > race[0]), race
     if s0 is None:                      # from the grid they pull out without touching ours
         assert info["distRaced"] == pytest.approx(0.0, abs=0.5)
-        assert info["collisions"] == 0 and env._damage.sum() == 0.0
+        assert info["collisions"] == 0 and info["damage"] == 0.0
 
 
 @pytest.mark.parametrize("s0, offset", [(60.0, 0.0), (1160.0, 2.5)])
 def test_opponents_go_round_a_stopped_car_and_lap(s0, offset):
     # ours stands on a straight (on the axis, or left of it); the field comes from the grid,
     # goes round it, laps and goes round it again at speed
-    env = compete(n_opponents=4, opponent_skills=["pro", "novice", "amateur", "semi-pro"])
+    env = compete(opponent_skills=["pro", "novice", "amateur", "semi-pro"])
     env.reset(seed=2)
     place(env, 0, s0, offset)
     passes, behind = np.zeros(4, int), np.ones(4, bool)
@@ -436,6 +416,67 @@ def test_lanes_run_from_edge_to_edge_through_the_racing_line_and_keep_the_grip_l
     assert np.all(np.diff(table.mean(axis=2), axis=0) < 0)  # slower levels slower on each lane
 
 
+def test_turn_keeping_brake_by_hand():
+    # the pedal that locks the front wheels, 1 with the throttle shut and 0.6 at full throttle
+    # (linear between), times what the turn leaves of 0.9 (TURN_MARGIN) x 1.3 rad/s (the front
+    # tyres' yaw limit): lock (1 - |v kappa| / 1.17), never below 0
+    v = np.array([0.0, 20.0, 30.0, 40.0, 60.0, 20.0])
+    kappa = np.array([0.05, 0.0, 1 / 60, -1 / 50, 1 / 50, 1 / 30])
+    for accel in (0.0, 0.5, 1.0):
+        lock = 1.0 - 0.4 * accel
+        expected = lock * np.maximum(1 - np.abs(v * kappa) / (0.9 * 1.3), 0.0)
+        np.testing.assert_allclose(E.turn_keeping_brake(v, kappa, accel), expected, rtol=1e-12)
+    assert E.turn_keeping_brake(60.0, 1 / 50, 0.0) == 0.0     # 1.2 rad/s: no brake at all
+    # pedals up, that brake leaves the front tyres 1.3 (1 - brake^2) rad/s: a turn within the
+    # margin needs at most 0.9 of it
+    cap = E.turn_keeping_brake(v, kappa, 0.0)
+    within = np.abs(v * kappa) <= 0.9 * 1.3
+    assert within.sum() == 5
+    assert np.all(np.abs(v * kappa)[within] <= 0.9 * 1.3 * (1 - cap[within] ** 2) + 1e-12)
+
+
+@pytest.fixture(scope="module")
+def ring():
+    """One left-hand circle of 50 m, 10 m wide: every lane bends all the way round."""
+    return E.Track([E.Segment("o", "lft", radius=50.0, end_radius=50.0, arc=2 * math.pi)],
+                   10.0, "ring")
+
+
+@pytest.fixture(scope="module")
+def long_square():
+    """Straights of 600 m joined by right turns of 30 m."""
+    arc = E.Segment("c", "rgt", radius=30.0, end_radius=30.0, arc=math.pi / 2)
+    return E.Track([E.Segment("s", "str", lg=600.0), arc] * 4, 10.0, name="square")
+
+
+def one_driver(track, skill, s_driver, v, s_ours):
+    """A driver's (steer, accel, brake) on the axis at s_driver, at v along the track, with ours
+    stopped on the axis at s_ours; and the lane's offset and curvature where it is."""
+    s, d = np.array([s_ours, s_driver]), np.zeros(2)
+    drivers = E.ScriptedDrivers(track, [E.SKILLS[E.SKILL_NAMES.index(skill)]], 0.2, s[1:], d[1:])
+    x, y, h = track.point_at(s, d)
+    rear = np.column_stack([x - 1.42 * np.cos(h), y - 1.42 * np.sin(h), h])
+    controls = [c[0] for c in drivers.act(s, d, h, np.array([0.0, v]), np.full(2, 0.97), rear)]
+    lane, here = drivers.lane[0], int(s_driver)          # profile bins of 1 m
+    return controls, drivers.lanes[lane, here], drivers.curvature[lane, here]
+
+
+@pytest.mark.parametrize("skill", ["pro", "amateur", "novice"])
+def test_opponents_brake_no_harder_in_a_turn_than_leaves_them_the_turn(skill, ring,
+                                                                       long_square):
+    # far too fast for a 50 m circle (their profiles: 18-30 m/s), each driver wants its whole
+    # brake, and gets the cap for its lane's turn: 1 - |v kappa| / (0.9 x 1.3), throttle shut
+    for v in (35.0, 40.0, 45.0, 60.0):
+        (_, accel, brake), offset, kappa = one_driver(ring, skill, 100.0, v, 0.0)
+        assert kappa == pytest.approx(1 / (50.0 - offset), rel=0.05)   # its lane's bend
+        cap = max(1 - abs(v * kappa) / (0.9 * 1.3), 0.0)
+        assert accel == 0.0 and brake == pytest.approx(cap, rel=1e-9, abs=1e-12)
+        assert brake < (0.5 if v < 60 else 1e-12)      # at 60 m/s: the turn alone is too much
+    # on a straight, stopped behind ours, the same driver brakes with all it has
+    (_, accel, brake), _, kappa = one_driver(long_square, skill, 300.0, 30.0, 325.0)
+    assert kappa == 0.0 and accel == 0.0 and brake == 1.0
+
+
 # --- gymnasium, options ----------------------------------------------------------------------------
 
 def test_seeded_compete_runs_are_identical():
@@ -451,8 +492,7 @@ def test_seeded_compete_runs_are_identical():
 
 
 def test_checker_rendering_and_options_in_compete_mode():
-    env = gym.make("TorcsAalborg-v0", mode="compete", render_mode="rgb_array",
-                   render_view="car", render_size=300)
+    env = gym.make("TorcsAalborg-v0", mode="compete", render_mode="rgb_array", render_size=300)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
@@ -461,10 +501,14 @@ def test_checker_rendering_and_options_in_compete_mode():
     frame = env.render()
     ours = np.all(frame == E.TopDownRenderer.CAR, axis=-1).sum()
     others = np.all(frame == E.TopDownRenderer.OTHER_CAR, axis=-1).sum()
-    assert ours > 0 and others > 3 * ours                  # grid neighbours in view
-    for kwargs, message in (({"n_opponents": 0}, "n_opponents"),
+    # the whole track in 300 px: the cars, drawn at least 10 px long, overlap on the grid;
+    # the 9 opponents, behind ours, still cover more than ours does
+    assert ours > 0 and others > ours
+    for kwargs, message in (({"opponent_skills": []}, "opponent_skills"),
+                            ({"opponent_skills": ["pro"] * 40}, "opponent_skills"),
                             ({"start_position": 11}, "start_position"),
-                            ({"opponent_skills": ["pro"]}, "opponent_skills"),
+                            ({"opponent_skills": ["pro"], "start_position": 3},
+                             "start_position"),
                             ({"opponent_skills": ["ace"] * 9}, "opponent_skills"),
                             ({"grid_jitter_m": -1.0}, "grid_jitter_m")):
         with pytest.raises(ValueError, match=message):

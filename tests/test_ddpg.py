@@ -16,20 +16,25 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from ddpg import DDPG, Batch, DDPGConfig, ReplayBuffer  # noqa: E402
+from ddpg import DDPG, STOCHASTIC_BRAKE, Batch, DDPGConfig, ReplayBuffer  # noqa: E402
 
 TORCS_BOX = gym.spaces.Box(np.array([-1, 0, 0], np.float32), np.array([1, 1, 1], np.float32))
-# One symmetric dimension (a tanh head) and one asymmetric one (a sigmoid head).
-MIXED_BOX = gym.spaces.Box(np.array([-2, 0.5], np.float32), np.array([2, 3], np.float32))
+# Figure 2's heads with two actions: one tanh head in [-1, 1], one sigmoid head in [0, 1]; its
+# noise needs two values per setting (the reference's table has three).
+TWO_BOX = gym.spaces.Box(np.array([-1, 0], np.float32), np.array([1, 1], np.float32))
 # The reference implementation's exploration table, written out here rather than read back.
 REF_MU, REF_THETA, REF_SIGMA = [0.0, 0.5, -0.1], [0.6, 1.0, 1.0], [0.3, 0.1, 0.05]
 BRAKE_ROW = (0.2, 1.0, 0.10)
 
 
-def tiny_agent(space=MIXED_BOX, obs_dim=3, **kw):
+def tiny_agent(space=TWO_BOX, obs_dim=3, **kw):
     # final_init_std large, so the heads leave their centres and every term shows.
     settings = dict(hidden1=4, hidden2=5, buffer_size=64, batch_size=4, seed=0,
                     final_init_std=0.5)
+    n = space.low.size
+    if n != 3:       # the reference's noise table has three rows: its first n here
+        settings.update(noise_mu=tuple(REF_MU[:n]), noise_theta=tuple(REF_THETA[:n]),
+                        noise_sigma=tuple(REF_SIGMA[:n]))
     return DDPG(obs_dim, space, **{**settings, **kw})
 
 
@@ -51,14 +56,13 @@ def relu(x):
     return np.maximum(x, 0.0)
 
 
-def np_actor(actor, s, space):
-    """Figure 2a in numpy: h tanh(z) on symmetric bounds [-h, h], low + range sigmoid(z) else."""
+def np_actor(actor, s):
+    """Figure 2a in numpy: tanh(z) for the first action, sigmoid(z) for the others."""
     w = weights(actor)
     h = relu(relu(s @ w["net.0.weight"].T + w["net.0.bias"]) @ w["net.2.weight"].T
              + w["net.2.bias"])
     z = h @ w["net.4.weight"].T + w["net.4.bias"]
-    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-    return np.where(low == -high, high * np.tanh(z), low + (high - low) / (1 + np.exp(-z)))
+    return np.concatenate((np.tanh(z[:, :1]), 1 / (1 + np.exp(-z[:, 1:]))), axis=1)
 
 
 def np_critic(critic, s, a):
@@ -79,6 +83,18 @@ def flat_grad(module):
     return torch.cat([p.grad.reshape(-1) for p in module.parameters()])
 
 
+def record_critic_steps(agent):
+    """The critic's gradient each time its optimiser steps (the actor's backward fills the
+    critic's .grad afterwards, unused: eq. 6 zeroes it before the next step)."""
+    seen, step = [], agent.critic_optim.step
+
+    def recording_step(*args, **kwargs):
+        seen.append(flat_grad(agent.critic).clone())
+        return step(*args, **kwargs)
+    agent.critic_optim.step = recording_step
+    return seen
+
+
 def perturb_targets(agent, scale=0.3):
     # Make the targets differ from the online networks, so using one for the other shows.
     g = torch.Generator().manual_seed(7)
@@ -91,7 +107,7 @@ def perturb_targets(agent, scale=0.3):
 def td_by_hand(agent, batch, gamma):
     """Eq. 5 with DDPG's target networks: delta = r + gamma (1 - d) Q'(s', mu'(s')) - Q(s, a)."""
     s, a, r, s2, d = (np.asarray(x, np.float64) for x in batch)
-    q_next = np_critic(agent.critic_target, s2, np_actor(agent.actor_target, s2, agent.action_space))
+    q_next = np_critic(agent.critic_target, s2, np_actor(agent.actor_target, s2))
     return r + gamma * (1 - d) * q_next - np_critic(agent.critic, s, a)
 
 
@@ -102,12 +118,12 @@ def td_by_hand(agent, batch, gamma):
 def test_networks_match_numpy_forward_passes():
     agent = tiny_agent()
     s = np.random.default_rng(0).normal(size=(6, 3))
-    a = np.random.default_rng(1).uniform([-2, 0.5], [2, 3], (6, 2))
+    a = np.random.default_rng(1).uniform([-1, 0], [1, 1], (6, 2))
     with torch.no_grad():
         mu = agent.actor(torch.tensor(s, dtype=torch.float32)).double().numpy()
         q = agent.critic(torch.tensor(s, dtype=torch.float32),
                          torch.tensor(a, dtype=torch.float32)).double().numpy()
-    np.testing.assert_allclose(mu, np_actor(agent.actor, s, agent.action_space), atol=1e-5)
+    np.testing.assert_allclose(mu, np_actor(agent.actor, s), atol=1e-5)
     np.testing.assert_allclose(q, np_critic(agent.critic, s, a), atol=1e-5)
     assert q.shape == (6,)  # one scalar Q per row, not one per action dimension
 
@@ -215,6 +231,7 @@ def test_eq6_critic_gradient_and_adam_step_by_hand():
     delta = td_by_hand(agent, batch, agent.config.gamma)
     critic_before = copy.deepcopy(agent.critic)
     w_before = flat(agent.critic).clone()
+    stepped = record_critic_steps(agent)
 
     out = agent.update(batch)
 
@@ -229,11 +246,11 @@ def test_eq6_critic_gradient_and_adam_step_by_hand():
         grads = torch.autograd.grad(critic_before(s[i:i + 1], a[i:i + 1]).sum(),
                                     list(critic_before.parameters()))
         expected += -2.0 / 4 * float(delta[i]) * torch.cat([g.reshape(-1) for g in grads])
-    # The critic's .grad is eq. 6's alone: the actor's backward added nothing to it.
-    torch.testing.assert_close(flat_grad(agent.critic), expected, atol=1e-6, rtol=1e-4)
+    # The gradient the critic stepped with is eq. 6's alone.
+    (g,) = stepped
+    torch.testing.assert_close(g, expected, atol=1e-6, rtol=1e-4)
     # Adam's first step moves each weight by lr * g / (|g| + eps), against the gradient, and
     # the actor step after it leaves the critic's weights where eq. 6 put them.
-    g = flat_grad(agent.critic)
     torch.testing.assert_close(flat(agent.critic), w_before - 1e-3 * g / (g.abs() + 1e-8),
                                atol=1e-7, rtol=0)
 
@@ -262,7 +279,7 @@ def test_eq7_actor_gradient_is_the_chain_rule_through_the_updated_critic():
         expected += -(jac.T @ grad_a) / 4  # minus: the loss is -Q, so descending it climbs Q
     g = flat_grad(agent.actor)
     torch.testing.assert_close(g, expected, atol=1e-6, rtol=1e-4)
-    mu_np = np_actor(actor_before, batch.obs.astype(np.float64), agent.action_space)
+    mu_np = np_actor(actor_before, batch.obs.astype(np.float64))
     assert out["actor_loss"] == pytest.approx(
         -np.mean(np_critic(critic_now, batch.obs.astype(np.float64), mu_np)), rel=1e-5)
 
@@ -299,11 +316,12 @@ def test_every_update_starts_from_fresh_gradients_and_adam_keeps_its_moments():
     agent = tiny_agent(critic_lr=1e-3)
     perturb_targets(agent)
     b1, b2 = random_batch(agent, seed=1), random_batch(agent, seed=2, terminated=(0, 0, 1, 0))
+    stepped = record_critic_steps(agent)
     agent.update(b1)
-    g1, w1 = flat_grad(agent.critic).clone(), flat(agent.critic).clone()
+    w1 = flat(agent.critic).clone()
     g2_by_hand, actor_before = critic_gradient_by_hand(agent, b2), copy.deepcopy(agent.actor)
     agent.update(b2)
-    g2 = flat_grad(agent.critic)
+    g1, g2 = stepped
     torch.testing.assert_close(g2, g2_by_hand, atol=1e-6, rtol=1e-4)  # not g1 + g2
     s = torch.tensor(b2.obs)  # the actor's too: eq. 7's gradient for this batch alone
     expected = torch.autograd.grad(-agent.critic(s, actor_before(s)).mean(),
@@ -356,7 +374,7 @@ def test_greedy_act_is_mu_of_s_and_never_explores():
     agent = tiny_agent(TORCS_BOX, obs_dim=4, stochastic_brake=True)
     obs = np.array([0.3, -0.2, 0.1, 0.5])
     state = copy.deepcopy(agent.noise.rng.bit_generator.state)
-    expected = np_actor(agent.actor, obs[None], TORCS_BOX)[0]
+    expected = np_actor(agent.actor, obs[None])[0]
     for _ in range(5):
         np.testing.assert_allclose(agent.act(obs), expected, atol=1e-6)
     assert agent.total_steps == 0 and agent.epsilon == 1.0
@@ -371,7 +389,7 @@ def test_eq1_reference_noise_per_dimension_with_linear_epsilon():
     np.testing.assert_array_equal(agent.noise.theta, REF_THETA)
     np.testing.assert_array_equal(agent.noise.sigma, REF_SIGMA)
     obs = np.array([0.3, -0.2, 0.1, 0.5])
-    greedy = np_actor(agent.actor, obs[None], TORCS_BOX)[0]
+    greedy = np_actor(agent.actor, obs[None])[0]
     for k in range(11):
         eps = max(0.0, 1 - k / 8)
         assert agent.epsilon == pytest.approx(eps)
@@ -383,22 +401,26 @@ def test_eq1_reference_noise_per_dimension_with_linear_epsilon():
     assert agent.total_steps == 11 and agent.epsilon == 0.0
 
 
-def test_generic_noise_for_other_action_spaces():
-    agent = tiny_agent(MIXED_BOX)
-    np.testing.assert_allclose(agent.noise.mu, [0.0, 1.75])  # centre of the bounds
-    np.testing.assert_allclose(agent.noise.theta, [0.6, 0.6])
-    np.testing.assert_allclose(agent.noise.sigma, [0.6, 0.375])  # 0.3 x half-range
-    a = np.array([0.5, 1.0])
-    z = copy.deepcopy(agent.noise.rng).standard_normal(2)
-    np.testing.assert_allclose(agent.noise(a), 0.6 * (np.array([0.0, 1.75]) - a)
-                               + np.array([0.6, 0.375]) * z, atol=1e-12)
-    given = tiny_agent(MIXED_BOX, noise_mu=[0.1, 0.2], noise_theta=(1.0, 2.0),
+def test_noise_takes_one_value_per_action():
+    # the defaults are the reference's three rows, for [steer, accel, brake]
+    agent = tiny_agent(TORCS_BOX)
+    a = np.array([0.5, 0.2, 0.9])
+    z = copy.deepcopy(agent.noise.rng).standard_normal(3)
+    np.testing.assert_allclose(agent.noise(a), np.multiply(REF_THETA, np.subtract(REF_MU, a))
+                               + np.multiply(REF_SIGMA, z), atol=1e-12)
+    # two actions, two values each, as given
+    given = tiny_agent(TWO_BOX, noise_mu=[0.1, 0.2], noise_theta=(1.0, 2.0),
                        noise_sigma=(0.0, 0.5))
+    a = np.array([0.5, 1.0])
     z = copy.deepcopy(given.noise.rng).standard_normal(2)
     np.testing.assert_allclose(given.noise(a), np.array([1.0, 2.0]) * (np.array([0.1, 0.2]) - a)
                                + np.array([0.0, 0.5]) * z, atol=1e-12)
+    # the reference's three rows do not fit two actions: an error naming the setting
+    for name in ("noise_mu", "noise_theta", "noise_sigma"):
+        with pytest.raises(ValueError, match=f"DDPGConfig.{name} needs 2 values"):
+            tiny_agent(TWO_BOX, **{name: (0.0, 0.5, -0.1)})
     with pytest.raises(ValueError, match="noise_mu needs 2 values"):
-        tiny_agent(MIXED_BOX, noise_mu=(0.0, 0.5, -0.1))
+        DDPG(3, TWO_BOX)
 
 
 def test_stochastic_brake_draws_its_coin_after_the_normals():
@@ -424,13 +446,14 @@ def test_stochastic_brake_draws_its_coin_after_the_normals():
 
 
 def test_gaussian_noise_scales_with_the_half_range():
-    agent = tiny_agent(MIXED_BOX, noise="gaussian", gaussian_sigma=0.2)
-    z = copy.deepcopy(agent.noise.rng).standard_normal(2)
-    np.testing.assert_allclose(agent.noise(np.array([1.0, 2.0])), 0.2 * np.array([2.0, 1.25]) * z)
+    # half ranges: 1 for the steer in [-1, 1], 0.5 for a pedal in [0, 1]
+    agent = tiny_agent(TORCS_BOX, noise="gaussian", gaussian_sigma=0.2)
+    z = copy.deepcopy(agent.noise.rng).standard_normal(3)
+    np.testing.assert_allclose(agent.noise(np.array([0.3, 0.2, 0.9])),
+                               0.2 * np.array([1.0, 0.5, 0.5]) * z)
 
 
-@pytest.mark.parametrize("space", [TORCS_BOX, MIXED_BOX,
-                                   gym.spaces.Box(-0.25, 4.0, (2, 2), np.float32)])
+@pytest.mark.parametrize("space", [TORCS_BOX, TWO_BOX, gym.spaces.Box(-1.0, 1.0, (1,), np.float32)])
 def test_actions_stay_inside_bounds_in_the_spaces_dtype_and_shape(space):
     agent = tiny_agent(space, obs_dim=5, final_init_std=50.0, epsilon_decay_steps=10**6,
                        noise_sigma=(5.0,) * space.low.size)
@@ -546,10 +569,6 @@ def test_save_load_gives_the_same_next_actions_and_update(tmp_path):
     for name in ("actor", "critic", "actor_target", "critic_target"):
         assert torch.equal(flat(getattr(back, name)), flat(getattr(agent, name)))
 
-    agent.save(path, include_buffer=False)
-    light = DDPG.load(path)
-    assert len(light.buffer) == 0 and light.total_steps == agent.total_steps
-    assert torch.equal(flat(light.critic_target), flat(agent.critic_target))
 
 
 def test_save_actor_is_small_and_acts_the_same(tmp_path):
@@ -563,55 +582,12 @@ def test_save_actor_is_small_and_acts_the_same(tmp_path):
         np.testing.assert_array_equal(back.act(o), agent.act(o))
 
 
-def test_near_scale_reads_inputs_as_closeness_in_both_networks_and_travels_with_files(tmp_path):
-    scale = np.array([0.0, 4.0, 0.5])     # the first as it is, the others max(0, 1 - k x)
-    agent = tiny_agent(near_scale=scale)
-    plain = tiny_agent()  # the same seed: the same weights, raw inputs
-    obs = np.array([[0.3, 0.0, 1.0], [-2.0, 0.1, 3.0], [1.5, 0.25, -1.0], [0.0, 1.0, 2.0]],
-                   np.float32)
-    # by hand: x2 = 1 - 4 x, 0 from x = 0.25 on; x3 = 1 - x / 2, 0 from x = 2 on
-    seen = np.array([[0.3, 1.0, 0.5], [-2.0, 0.6, 0.0], [1.5, 0.0, 1.5], [0.0, 0.0, 0.0]],
-                    np.float32)
-    action = np.random.default_rng(5).uniform(-1, 1, (4, 2)).astype(np.float32)
-    s, a, by_hand = torch.from_numpy(obs), torch.from_numpy(action), torch.from_numpy(seen)
-    with torch.no_grad():
-        assert torch.allclose(agent.actor(s), plain.actor(by_hand), atol=1e-6)
-        assert torch.allclose(agent.critic(s, a), plain.critic(by_hand, a), atol=1e-6)
-        assert not torch.allclose(agent.actor(s), plain.actor(s))
-        for net in (agent.actor_target, agent.critic_target):
-            assert torch.equal(net.near_scale, torch.tensor(scale).float())
-    agent.save(tmp_path / "ck.pt")
-    agent.save_actor(tmp_path / "actor.pt")
-    for back in (DDPG.load(tmp_path / "ck.pt"), DDPG.load_actor(tmp_path / "actor.pt")):
-        np.testing.assert_array_equal(back.near_scale.numpy(), scale)
-        for o in obs:
-            np.testing.assert_array_equal(back.act(o), agent.act(o))
-    assert set(agent.actor.state_dict()) == set(plain.actor.state_dict())  # not a weight
-    with pytest.raises(ValueError, match=r"near_scale: needs 3 values.*\(2,\)"):
-        tiny_agent(near_scale=[0.0, 1.0])
-    with pytest.raises(ValueError, match=r"near_scale: needs values >= 0, got -1"):
-        tiny_agent(near_scale=[0.0, -1.0, 0.0])
 
 
-def test_blind_steer_steers_as_if_no_car_were_near_and_travels_with_files(tmp_path):
-    scale = np.array([0.0, 4.0, 4.0])     # the last two read as closeness: none from 0.25 on
-    agent = tiny_agent(near_scale=scale, blind_steer=True)
-    sighted = tiny_agent(near_scale=scale)         # the same seed: the same weights
-    rng = np.random.default_rng(3)
-    for _ in range(5):
-        obs = rng.uniform(0.0, 0.2, 3).astype(np.float32)     # cars near in both inputs
-        no_car = np.array([obs[0], 1.0, 1.0], np.float32)
-        a, seen = agent.act(obs), sighted.act(obs)
-        assert a[0] == sighted.act(no_car)[0] and a[0] != seen[0]   # steer: the road alone
-        np.testing.assert_array_equal(a[1:], seen[1:])              # the pedal: the cars too
-    agent.save_actor(tmp_path / "actor.pt")
-    back = DDPG.load_actor(tmp_path / "actor.pt")
-    assert back.actor.blind_steer
-    np.testing.assert_array_equal(back.act(obs), agent.act(obs))
 
 
 def test_a_float64_action_space_survives_the_round_trip(tmp_path):
-    space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
+    space = gym.spaces.Box(np.array([-1.0, 0.0]), np.array([1.0, 1.0]), dtype=np.float64)
     agent = tiny_agent(space)
     agent.save(tmp_path / "ck.pt")
     agent.save_actor(tmp_path / "actor.pt")
@@ -663,19 +639,21 @@ def test_config_defaults_overrides_and_bad_values():
     assert (d.buffer_size, d.gamma, d.actor_lr, d.critic_lr, d.batch_size, d.tau, d.hidden1,
             d.hidden2, d.final_init_std, d.epsilon_decay_steps) == \
         (100_000, 0.99, 1e-4, 1e-3, 32, 0.001, 300, 600, 1e-4, 100_000)
-    assert (d.noise, d.stochastic_brake, d.brake_prob, d.brake_noise) == \
-        ("reference", False, 0.1, (0.2, 1.0, 0.10))
-    agent = DDPG(3, MIXED_BOX, config=DDPGConfig(gamma=0.5, buffer_size=10), tau=0.25)
+    assert (d.noise, d.stochastic_brake, d.brake_prob) == ("reference", False, 0.1)
+    assert (d.noise_mu, d.noise_theta, d.noise_sigma) == (tuple(REF_MU), tuple(REF_THETA),
+                                                          tuple(REF_SIGMA))
+    assert STOCHASTIC_BRAKE == BRAKE_ROW
+    agent = DDPG(3, TORCS_BOX, config=DDPGConfig(gamma=0.5, buffer_size=10), tau=0.25)
     assert (agent.config.gamma, agent.config.tau, agent.buffer.capacity) == (0.5, 0.25, 10)
     with pytest.raises(TypeError, match="learning_rate"):
-        DDPG(3, MIXED_BOX, learning_rate=1e-3)
+        DDPG(3, TORCS_BOX, learning_rate=1e-3)
     for bad in (dict(buffer_size=0), dict(batch_size=-1), dict(hidden1=0), dict(actor_lr=0.0),
                 dict(critic_lr=-1e-3), dict(tau=0.0), dict(tau=1.5), dict(gamma=1.01),
                 dict(gamma=-0.1), dict(brake_prob=1.2), dict(epsilon_decay_steps=0),
                 dict(final_init_std=0.0), dict(gaussian_sigma=-0.1), dict(hidden2=0)):
         (name,) = bad
         with pytest.raises(ValueError, match=f"DDPGConfig.{name}"):
-            DDPG(3, MIXED_BOX, **bad)
+            DDPG(3, TORCS_BOX, **bad)
     for edge in (dict(gamma=0.0), dict(gamma=1.0), dict(tau=1.0), dict(brake_prob=0.0),
                  dict(brake_prob=1.0)):
         DDPGConfig(**edge)  # the ends of the ranges are allowed
@@ -696,9 +674,13 @@ def test_num_threads_sets_torchs_thread_count():
 
 def test_each_equation_has_exactly_one_home_in_code():
     files = {p.name: p.read_text() for p in ROOT.glob("*.py")}
+    # a home is a comment opening with the tag "# eq. N" (or "# eqs. A-B", each of A..B) that
+    # ends there or goes on after ":" or ","; prose naming one ("# eq. 1 is a ...") is none
+    tags = {name: re.findall(r"#\s*eqs?\.\s*(\d+)(?:-(\d+))?(?=$|[:,])", code, re.M)
+            for name, code in files.items()}
     for n in range(1, 11):
-        hits = [name for name, code in files.items()
-                for _ in re.findall(rf"#\s*eq\.\s*{n}(?!\d)", code)]
+        hits = [name for name, found in tags.items() for a, b in found
+                if int(a) <= n <= int(b or a)]
         assert len(hits) == 1, f"'# eq. {n}' appears in {hits or 'no file'}"
         assert hits == ["reward.py" if n == 10 else "ddpg.py"]
     # The paper's eq. 8 is theta' (the actor's target), eq. 9 is w' (the critic's).
@@ -736,14 +718,54 @@ def test_a_file_that_is_not_a_torch_save_says_so(tmp_path):
         DDPG.load_actor(text)
 
 
-def test_critic_warmup_updates_train_q_alone_first():
-    agent = tiny_agent(critic_warmup_updates=3)
-    actor_before = flat(agent.actor).clone()
-    for k in range(3):                                 # Q learns, mu and mu' stay as they were
-        critic_before = flat(agent.critic).clone()
-        agent.update(random_batch(agent, seed=k))
-        assert torch.equal(flat(agent.actor), actor_before)
-        assert torch.equal(flat(agent.actor_target), actor_before)
-        assert not torch.equal(flat(agent.critic), critic_before)
-    agent.update(random_batch(agent, seed=9))          # the 4th update moves mu too
-    assert not torch.equal(flat(agent.actor), actor_before)
+
+def test_the_action_space_must_be_figure2s_heads():
+    # tanh for the first action, sigmoid for the rest: other bounds are refused, not rescaled
+    for low, high in (([-2, 0.5], [2, 3]), ([-1, -1], [1, 1]), ([0, 0], [1, 1]),
+                      ([-1, 0, 0], [1, 1, 2])):
+        space = gym.spaces.Box(np.array(low, np.float32), np.array(high, np.float32))
+        with pytest.raises(ValueError, match=r"\[-1, 1\], then \[0, 1\].*RescaleAction"):
+            DDPG(3, space, noise_mu=(0.0,) * len(low), noise_theta=(0.6,) * len(low),
+                 noise_sigma=(0.3,) * len(low))
+    # Pendulum's torque in [-2, 2], rescaled to [-1, 1]: one tanh head, one noise value each
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    agent = DDPG(3, env.action_space, hidden1=8, hidden2=8, noise_mu=(0.0,),
+                 noise_theta=(0.15,), noise_sigma=(0.2,))
+    obs, _ = env.reset(seed=0)
+    a = agent.act(obs, explore=True)
+    assert a.shape == (1,) and -1.0 <= a[0] <= 1.0
+    env.close()
+
+
+def test_a_checkpoint_after_the_buffer_wrapped_restores_its_ring(tmp_path):
+    # a ring of 5 rows after 13 transitions: transition k (reward k + 1) sits in row k % 5,
+    # so rows 0-4 hold transitions 10, 11, 12, 8, 9, and the next write goes to row 3
+    agent = tiny_agent(buffer_size=5, batch_size=2)
+    for k in range(13):
+        agent.buffer.add([k, -k, 0.5 * k], [0.1 * (k % 10) - 0.5, 0.05 * (k % 10)], float(k + 1),
+                         [k + 1, 0, 0], k % 3 == 0)
+    expected = [10, 11, 12, 8, 9]
+    np.testing.assert_array_equal(agent.buffer.reward, np.add(expected, 1))
+    assert (agent.buffer.ptr, len(agent.buffer)) == (3, 5)
+    agent.buffer.sample(4)          # the sampler moved on from its seed, as in training
+    agent.save(tmp_path / "ck.pt")
+    back = DDPG.load(tmp_path / "ck.pt")
+    # the same rows in the same places, by the values written, not only equal to the original's
+    np.testing.assert_array_equal(back.buffer.reward, np.add(expected, 1))
+    np.testing.assert_array_equal(back.buffer.obs[:, 0], expected)
+    np.testing.assert_array_equal(back.buffer.next_obs[:, 0], np.add(expected, 1))
+    np.testing.assert_array_equal(back.buffer.terminated, [k % 3 == 0 for k in expected])
+    for name in Batch._fields:
+        np.testing.assert_array_equal(getattr(back.buffer, name), getattr(agent.buffer, name))
+    assert (back.buffer.ptr, len(back.buffer), back.buffer.capacity) == (3, 5, 5)
+    # the same sampling: the sampler's state came back too
+    for _ in range(3):
+        for x, y in zip(back.buffer.sample(7), agent.buffer.sample(7)):
+            np.testing.assert_array_equal(x, y)
+    # the next transition overwrites row 3 (transition 8, the oldest), in both
+    for buf in (agent.buffer, back.buffer):
+        buf.add([13, -13, 6.5], [0.0, 0.0], 14.0, [14, 0, 0], False)
+        np.testing.assert_array_equal(buf.reward, [11, 12, 13, 14, 10])
+        assert buf.ptr == 4
+    for x, y in zip(back.buffer.sample(9), agent.buffer.sample(9)):
+        np.testing.assert_array_equal(x, y)

@@ -419,11 +419,13 @@ def test_bad_constructor_arguments():
                             ({"max_laps": -1}, "max_laps"), ({"track": 3}, "track"),
                             ({"reward_kwargs": {"delta": 1}}, "reward_kwargs"),
                             ({"render_mode": "ascii"}, "render_mode"),
-                            ({"render_view": "sky"}, "render_view"),
                             ({"no_progress_window_s": -1}, "no_progress_window_s"),
-                            ({"n_opponents": 3}, "compete-mode options")):
+                            ({"opponent_skills": ("pro",)}, "compete-mode options"),
+                            ({"start_position": 2}, "compete-mode options")):
         with pytest.raises(ValueError, match=message):
             E.TorcsEnv(**kwargs)
+    with pytest.raises(TypeError, match="n_opponents"):       # opponent_skills says how many
+        E.TorcsEnv(mode="compete", n_opponents=3)
 
 
 # --- episode ends, reward, laps --------------------------------------------------------------------
@@ -579,10 +581,9 @@ def test_gymnasium_checker_and_registration():
     assert env.observation_space.contains(env.reset(seed=0)[0])
 
 
-@pytest.mark.parametrize("view", ["track", "car"])
-def test_render_draws_the_car_and_its_rays_on_the_right_side(view):
-    env = E.TorcsEnv(track=rounded_square(), render_mode="rgb_array", render_view=view,
-                     render_size=300, rangefinder_angles=[-60.0] * 19)   # all to the left
+def test_render_draws_the_car_and_its_rays_on_the_right_side():
+    env = E.TorcsEnv(track=rounded_square(), render_mode="rgb_array", render_size=300,
+                     rangefinder_angles=[-60.0] * 19)   # all to the left
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (300, 300, 3) and frame.dtype == np.uint8
@@ -592,5 +593,90 @@ def test_render_draws_the_car_and_its_rays_on_the_right_side(view):
     # heading +x, so left is +y: up in the image (smaller rows), and ahead (larger columns)
     assert rays[:, 0].max() <= car[:, 0].max() and rays[:, 0].min() < car[:, 0].min()
     assert rays[:, 1].mean() > car[:, 1].mean()
-    if view == "car":                  # 120 m across: a 4.52 m x 1.94 m car is about 35 px
-        assert 25 < len(car) < 80
+
+
+# --- which wheel, which side: the readings in a turn and a slide -------------------------------
+
+def turning(steer, kmh, accel=0.0, brake=0.0, steps=60, control_dt=0.02):
+    """Our car on the stadium's first straight from 54 km/h, steering steadily; its infos."""
+    env = E.TorcsEnv(track=stadium(), control_dt=control_dt)
+    env.reset(seed=0, options={"start_s": 20.0, "start_speed_kmh": kmh})
+    out = [env.step([steer, accel, brake]) for _ in range(steps)]
+    return env, [o[0] for o in out], [o[4] for o in out]
+
+
+@pytest.mark.parametrize("steer", [0.3, -0.3])
+def test_the_outer_wheels_spin_faster_in_a_turn(steer):
+    # wheelSpinVel is [front right, front left, rear right, rear left]; in a left turn the right
+    # wheels run on the outside, and each wheel rolls at its own point's speed along itself:
+    # the point (a ahead of the rear axle, b to the left) moves at (u - r b, w + r a) in the
+    # car's frame (u, w the rear axle's velocity, r the yaw rate); a front wheel is steered by
+    # delta = steer x 21 degrees. Pedals up: no wheelspin, no brake slip.
+    env, obs, infos = turning(steer, 54.0)
+    car, spin = env._cars[0], infos[-1]["wheelSpinVel"]
+    c, s = math.cos(car.yaw), math.sin(car.yaw)
+    u, w, r = car.vx * c + car.vy * s, -car.vx * s + car.vy * c, car.yaw_rate
+    delta = car.steer * math.radians(21.0)
+    assert car.steer == pytest.approx(steer) and r * steer > 0      # settled, turning its way
+
+    def rolling(a, b, angle, radius):
+        vx, vy = u - r * b, w + r * a
+        return (vx * math.cos(angle) + vy * math.sin(angle)) / radius
+    front, rear = 0.5 * 18 * 0.0254 + 0.255 * 0.40, 0.5 * 18 * 0.0254 + 0.330 * 0.30
+    expected = [rolling(2.64, -0.84, delta, front), rolling(2.64, 0.84, delta, front),
+                rolling(0.0, -0.80, 0.0, rear), rolling(0.0, 0.80, 0.0, rear)]
+    np.testing.assert_allclose(spin, expected, rtol=1e-9)
+    outer, inner = (0, 2), (1, 3)                   # the right wheels, outside a left turn
+    if steer < 0:
+        outer, inner = inner, outer
+    assert all(spin[o] > spin[i] + 1.0 for o, i in zip(outer, inner))
+    np.testing.assert_allclose(obs[-1][24:28], spin / 100.0, rtol=1e-6)     # in that order
+
+
+@pytest.mark.parametrize("steer, kmh, brake, sign", [
+    (0.3, 54.0, 0.0, 1), (-0.3, 54.0, 0.0, -1),    # slow: the CG moves into the turn
+    (1.0, 108.0, 0.3, -1)])                          # full lock, braking: the tail slides out
+def test_speed_y_is_positive_to_the_left_in_turns_and_slides(steer, kmh, brake, sign):
+    # speedY is the CG's velocity across the heading, + to the LEFT (SCR's convention): measured
+    # here from the CG's positions (info["pose"]) a short step apart, 0.005 s
+    env, obs, infos = turning(steer, kmh, accel=0.2 * (brake > 0), brake=brake, steps=120,
+                              control_dt=0.005)
+    pose = np.array([i["pose"] for i in infos])
+    v = np.diff(pose[:, :2], axis=0) / 0.005
+    mid = 0.5 * (pose[1:, 2] + pose[:-1, 2])
+    across = (-v[:, 0] * np.sin(mid) + v[:, 1] * np.cos(mid)) * 3.6          # km/h, + left
+    speed_y = np.array([i["speedY"] for i in infos[1:]])
+    assert sign * across[-1] > 1.5 and sign * speed_y[-1] > 1.5
+    # within what the step's turn makes of a finite difference, u r dt / 2 (r the yaw rate;
+    # under 0.3 km/h here), and a margin
+    u_r = np.array([i["speedX"] for i in infos[1:]]) * np.abs(np.diff(pose[:, 2])) / 0.005
+    assert np.all(np.abs(speed_y - across) < 0.05 + 0.6 * u_r * 0.005)
+    np.testing.assert_allclose([o[22] for o in obs[1:]], speed_y / 300.0, rtol=1e-5, atol=1e-7)
+    if brake:                                       # sliding indeed: past the grip ellipse
+        assert max(i["grip_use"] for i in infos) == 1.0 and speed_y[-1] < -10.0
+
+
+# --- the gearbox: the reference's speeds, from both sides -------------------------------------
+
+def test_the_gearbox_shifts_at_the_reference_speeds_from_both_sides():
+    # up from gear g at 50, 80, 110, 140, 170 km/h (g = 1..5), down from g at 10 km/h below
+    # the speed that put it there (g = 2..6: 40, 70, 100, 130, 160 km/h)
+    eps = 0.01 / 3.6                                   # 0.01 km/h, in m/s
+    for gear, up_kmh in zip(range(1, 6), (50, 80, 110, 140, 170)):
+        up = up_kmh / 3.6
+        assert E.automatic_gear(gear, up - eps) == gear, (gear, up_kmh)
+        assert E.automatic_gear(gear, up + eps) == gear + 1, (gear, up_kmh)
+    for gear, down_kmh in zip(range(2, 7), (40, 70, 100, 130, 160)):
+        down = down_kmh / 3.6
+        assert E.automatic_gear(gear, down + eps) == gear, (gear, down_kmh)
+        assert E.automatic_gear(gear, down - eps) == gear - 1, (gear, down_kmh)
+    # the ends: first gear at rest or reversing, sixth at any speed
+    assert E.automatic_gear(1, 0.0) == 1 and E.automatic_gear(1, -5.0) == 1
+    assert E.automatic_gear(6, 400 / 3.6) == 6
+    # between its two speeds a gear stays: no hunting
+    for gear in range(2, 6):
+        lo, hi = (40 + 30 * (gear - 2)) / 3.6, (80 + 30 * (gear - 2)) / 3.6
+        assert all(E.automatic_gear(gear, v) == gear for v in np.linspace(lo + eps, hi - eps, 9))
+    # a car started at a speed is in the gear the upshifts give it
+    for kmh, gear in ((0, 1), (49.9, 1), (50.1, 2), (100, 3), (139.9, 4), (150, 5), (250, 6)):
+        assert E.CarState(0.0, 0.0, 0.0, kmh / 3.6).gear == gear, kmh

@@ -5,6 +5,7 @@ them; the one short timeout is the server's, where no answer is ever sent."""
 import math
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ LONG = 60.0   # s: a wait that only a dead peer reaches
 ORDER = ["angle", "curLapTime", "damage", "distFromStart", "totalDistFromStart", "distRaced",
          "fuel", "gear", "lastLapTime", "opponents", "racePos", "rpm", "speedX", "speedY",
          "speedZ", "track", "trackPos", "wheelSpinVel", "z", "focus"]
+AALBORG_WIDTH_M = 10.0     # aalborg.xml: the main track's width
 INIT = b"SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -.5 0 .5 1 1.7 2.5 4 7 12 19 45)"
 
 # A message as TORCS writes it (C++ ostream, 6 significant digits), trailing NUL included.
@@ -243,6 +245,25 @@ def test_server_focus_restart_and_shutdown(server):
     assert any("race over: off_track" in line for line in s.lines)
 
 
+def test_server_focus_fan_is_scr_s(server):
+    """scr_server.cpp aims its 5 focus rays at focus - 2, ..., focus + 2 degrees (clockwise).
+    At rest on the start straight, a ray phi degrees left of the axis meets the left edge,
+    straight and (1 - trackPos) half widths away, after that distance / sin(phi)."""
+    s = server()
+    peer = Peer(s.port)
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    g = peer.sensors()
+    for _ in range(5):                      # one reading a second: the 5th answer's is due
+        peer.send("(accel 0)(focus -60)")
+        g = peer.sensors()
+    to_left_edge = (1.0 - g["trackPos"][0]) * 0.5 * AALBORG_WIDTH_M
+    heading_left_deg = -math.degrees(g["angle"][0])       # angle: the track's heading - the car's
+    expected = [to_left_edge / math.sin(math.radians(60.0 - k + heading_left_deg))
+                for k in (-2, -1, 0, 1, 2)]
+    np.testing.assert_allclose(g["focus"], expected, rtol=2e-5)
+
+
 def test_server_reuses_the_last_action_without_an_answer(server):
     s = server(timeout_s=0.05)
     peer = Peer(s.port)
@@ -256,6 +277,38 @@ def test_server_reuses_the_last_action_without_an_answer(server):
         assert len(speeds) < 100
     assert speeds == sorted(speeds)           # the throttle held open, step after step
     assert sum("no answer within 50 ms" in line for line in s.lines) == 1
+
+
+def test_cli_serve_timeout_ms_is_milliseconds(monkeypatch):
+    """scr.py serve --timeout-ms 250: each answer is waited for 0.25 s, then the last reused."""
+    started = []
+
+    class Recorded(scr.ScrServer):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **{**kwargs, "log": lambda line: None})
+            started.append(self)
+    monkeypatch.setattr(scr, "ScrServer", Recorded)
+    serving = threading.Thread(target=scr.main, args=(["serve", "--port", "0", "--timeout-ms",
+                                                       "250"],), daemon=True)
+    serving.start()
+    while not started:
+        serving.join(0.01)
+        assert serving.is_alive()
+    assert started[0].timeout_s == 0.25
+    peer = Peer(started[0].port)
+    peer.sock.settimeout(10.0)              # a wait of 250 s would end the test here
+    peer.send(INIT)
+    assert peer.receive() == "***identified***\0"
+    peer.sensors()
+    t0 = time.monotonic()
+    peer.sensors()                          # unanswered: sent once the 0.25 s are over
+    assert 0.25 <= time.monotonic() - t0 < 10.0
+    for _ in range(100):                    # full left lock: off the track, the race's end
+        peer.send("(accel 1)(steer 1)")
+        if peer.receive() == "***shutdown***\0":
+            break
+    serving.join(LONG)
+    assert not serving.is_alive()
 
 
 def test_server_outlives_a_client_that_leaves(server):
@@ -299,10 +352,19 @@ def simple_driver(groups):
 
 def test_client_laps_our_server_as_the_environment(server):
     s = server(laps=1)
-    client = scr.ScrClient(simple_driver, "127.0.0.1", s.port, silence_s=LONG,
-                           log=lambda line: None)
+    seen = []
+
+    def driver(groups):
+        seen.append([groups[k][0] for k in ("totalDistFromStart", "distRaced", "distFromStart")])
+        return simple_driver(groups)
+    client = scr.ScrClient(driver, "127.0.0.1", s.port, silence_s=LONG, log=lambda line: None)
     summary = client.drive()
     client.close()
+    # totalDistFromStart: the distance from the line, laps included; from the line (where
+    # training starts) it grows as distRaced does, past the line too (6 digits: 0.01 m)
+    total, raced, from_start = np.array(seen).T
+    assert total[0] == 0.0 and from_start[-1] < 100.0 < raced[-1]
+    np.testing.assert_allclose(total, raced, atol=0.02)
     env = E.TorcsEnv(max_laps=1)
     _, info = env.reset(seed=0)
     done = False

@@ -3,7 +3,6 @@
 End-to-end runs are tiny (40-step episodes, small networks) and take a second or two each."""
 import copy
 import csv
-import dataclasses
 import json
 import os
 import re
@@ -14,11 +13,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import torch
 
 import train
 from ddpg import DDPG
-from torcs_env import Track, TorcsEnv
+from torcs_env import PAPER_FIELD, Track, TorcsEnv
 
 # --total-steps: a safety net, should the step floor ever apply to an explicit --episodes
 TINY = ["--episodes", "2", "--max-episode-steps", "40", "--eval-max-steps", "30", "--seed", "3",
@@ -114,8 +112,8 @@ def test_greedy_drives_do_not_explore(aalborg, tmp_path):
     assert not np.allclose(copy.deepcopy(twin).act(env.observations[0], True), greedy[0])
     # the selection drives too; afterwards the noise RNG draws what it would have drawn
     cfg = train.TrainConfig(eval_max_steps=15)
-    rows = train.select_best(agent, aalborg, cfg, tmp_path, {"best_score": None, "episode": 2,
-                                                             "env_steps": 50})
+    rows = train.select_best(agent, train.make_envs(cfg, aalborg)["select"], cfg, tmp_path,
+                             {"best_score": None, "episode": 2, "env_steps": 50})
     assert agent.total_steps == 0 and len(rows) == 3
     obs = env.observations[3]
     np.testing.assert_array_equal(agent.act(obs, explore=True), untouched.act(obs, explore=True))
@@ -145,11 +143,11 @@ def test_tiny_run_writes_the_run_folder(tiny, aalborg):
     np.testing.assert_allclose(starts, [aalborg.length * k / 6 for k in (1, 3, 5)])
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["alone"]["steps"] <= 30 and summary["race"]["start_position"] == 5
-    assert set(summary["race"]["ahead_at_start"]) <= set(train.PAPER_FIELD)
+    assert set(summary["race"]["ahead_at_start"]) <= set(PAPER_FIELD)
     assert len(summary["race"]["ahead_at_start"]) == 4
     race = np.load(run_dir / "eval_race.npz")
     assert race["overtakes"].shape == (summary["race"]["overtakes"], 2)
-    assert sorted(race["opponent_skills"]) == sorted(train.PAPER_FIELD)
+    assert sorted(race["opponent_skills"]) == sorted(PAPER_FIELD)
     # our collisions so far, step by step: never fewer, the race's count at the end
     assert len(race["collisions"]) == summary["race"]["steps"]
     assert (np.diff(race["collisions"]) >= 0).all()
@@ -161,8 +159,6 @@ def test_default_run_keeps_its_step_floor(tmp_path):
     assert train.TrainConfig().min_steps == 20_000 and train.TrainConfig().episodes == 200
     assert train.parse_args(["--episodes", "2"])["min_steps"] == 0
     assert train.parse_args(["--episodes", "2", "--min-steps", "9"])["min_steps"] == 9
-    assert train.parse_args(["--traffic", "--learn", "all"])["min_steps"] == train.TRAFFIC_MIN_STEPS
-    assert train.parse_args(["--traffic", "--episodes", "2"])["min_steps"] == 0
     cfg = train.TrainConfig()
     assert not train.run_done(cfg, 200, 19_999) and train.run_done(cfg, 200, 20_000)
     assert not train.run_done(cfg, 199, 59_999) and train.run_done(cfg, 3, 60_000)
@@ -177,7 +173,7 @@ def test_steer_cost_reaches_the_reward(aalborg):
     # the default run trains on eq. 10 with the steering cost; --steer-cost 0: the paper's alone
     for cost in (train.TrainConfig().steer_cost, 0.0):
         cfg = train.TrainConfig(steer_cost=cost)
-        env = train.make_env(cfg, aalborg, "train", 10, 1)
+        env = train.make_envs(cfg, aalborg)["train"]
         env.reset(seed=0)
         info = env.step([0.5, 1.0, 0.0])[4]
         assert info["reward_terms"]["steering"] == pytest.approx(-cost * info["speedX"] / 3.6 * 0.5)
@@ -214,6 +210,78 @@ def test_an_overtake_counts_once_it_held_3_seconds():
     assert train.held_passes(ahead, hold_steps=15) == [(27, 0)]
 
 
+def test_an_overtake_held_one_step_short_of_the_hold_does_not_count():
+    # (overtake_hold_s, control_dt, the steps that make the hold), worked out by hand
+    for hold_s, dt, n in ((3.0, 0.2, 15), (1.0, 0.1, 10), (0.6, 0.2, 3)):
+        t = np.arange(60)
+        ours = 10.0 * t
+        # we pass both at step 20; car a is back ahead at step 20 + n, hold_s after the pass,
+        # so we were last ahead of it (n - 1) dt after, one step short; car b one step later,
+        # so we were still ahead of it hold_s after the pass
+        short = np.where((t >= 20) & (t < 20 + n), ours - 5, ours + 5)
+        held = np.where((t >= 20) & (t < 20 + n + 1), ours - 5, ours + 5)
+        d = np.column_stack([ours, short, held])
+        rec = {"race_distances": d, "racePos": 1 + (d[:, 1:] > d[:, :1]).sum(axis=1),
+               "lap": np.zeros(60, int)}
+        m = {}
+        train.race_report(m, rec, train.TrainConfig(overtake_hold_s=hold_s, control_dt=dt),
+                          ["a", "b"])
+        assert m["overtake_steps"] == [(20, 1)] and m["overtakes"] == 1, (hold_s, dt)
+
+
+# ---- the choice of actor_best.pt: laps, then fewer collisions, then faster or farther ---------
+
+class LabelledAgent:
+    """Stands in for DDPG in select_best: actor_best.pt holds the label of the agent saved."""
+
+    def __init__(self):
+        self.label = None
+
+    def save_actor(self, path):
+        Path(path).write_text(self.label)
+
+
+def drive(laps=1, collisions=0, lap_s=None, m=None):
+    """A selection drive's metrics: a lap of the 3000 m stand-in track in lap_s, or m metres."""
+    steps = round(lap_s / 0.2) if lap_s else 400
+    return {"laps": laps, "collisions": collisions, "steps": steps,
+            "distance_m": 3000.0 if laps else m, "total_reward": 0.0}
+
+
+def test_select_best_prefers_laps_then_fewer_collisions_then_faster_or_farther(tmp_path,
+                                                                                monkeypatch):
+    track = SimpleNamespace(length=3000.0)
+    env = SimpleNamespace(unwrapped=SimpleNamespace(track=track))
+    cfg = train.TrainConfig(control_dt=0.2)
+    agent = LabelledAgent()
+    # each evaluation: (label, its three drives, the label actor_best.pt holds afterwards)
+    lapped = [
+        ("first", [drive(lap_s=100)] * 3, "first"),
+        ("slower", [drive(lap_s=110)] * 3, "first"),
+        ("faster but hits a car", [drive(lap_s=90, collisions=1)] + [drive(lap_s=90)] * 2,
+         "first"),
+        ("faster", [drive(lap_s=95)] * 3, "faster"),
+        ("faster still, a lap short", [drive(lap_s=80)] * 2 + [drive(0, m=200.0)], "faster"),
+    ]
+    short = [
+        ("300 m each", [drive(0, m=300.0)] * 3, "300 m each"),
+        ("200 m each", [drive(0, m=200.0)] * 3, "300 m each"),
+        ("400 m, one hit", [drive(0, 1, m=400.0)] + [drive(0, m=400.0)] * 2, "300 m each"),
+        ("400 m each", [drive(0, m=400.0)] * 3, "400 m each"),
+        ("one lap", [drive(lap_s=200)] + [drive(0, m=50.0)] * 2, "one lap"),
+    ]
+    for evaluations in (lapped, short):
+        state = {"best_score": None, "episode": 0, "env_steps": 0}
+        for k, (label, drives, best) in enumerate(evaluations):
+            queue = list(drives)
+            monkeypatch.setattr(train, "run_episode", lambda *args, **kwargs: (queue.pop(0), {}))
+            agent.label, state["episode"] = label, 2 * (k + 1)
+            rows = train.select_best(agent, env, cfg, tmp_path, state)
+            assert not queue and (tmp_path / "actor_best.pt").read_text() == best, label
+            assert [r["new_best"] for r in rows] == [int(best == label)] * 3
+            assert [r["start_m"] for r in rows] == pytest.approx([500.0, 1500.0, 2500.0])
+
+
 # ---- the progress line's time left -----------------------------------------------------------
 
 def test_time_left_follows_what_bounds_the_run():
@@ -224,18 +292,18 @@ def test_time_left_follows_what_bounds_the_run():
         return [{"episode": i + 1, "env_steps": int(s), "wall_s": float(w)}
                 for i, (s, w) in enumerate(zip(steps, wall))]
     # 100 short episodes at 50 steps/s: the floor still needs 15000 steps, 300 s
-    left, sps = train.eta(cfg, rows([50] * 100, [1.0] * 100))
+    left, sps = train.time_left(cfg, rows([50] * 100, [1.0] * 100))
     assert sps == pytest.approx(50) and left == pytest.approx(15_000 / 50)
     # then episodes last a lap: 50 left at the last 10's 500 steps at 100 steps/s; the old
     # estimate, elapsed * (1 - done) / done, said 127 s here
     run = rows([50] * 140 + [500] * 10, [1.0] * 140 + [5.0] * 10)
-    assert train.eta(cfg, run) == pytest.approx((50 * 500 / 100, 100))
+    assert train.time_left(cfg, run) == pytest.approx((50 * 500 / 100, 100))
     # near the step budget: the 60000 - 55500 steps left, not 70 more 2500-step episodes
     run = rows([50] * 110 + [2500] * 20, [1.0] * 110 + [25.0] * 20)
-    assert train.eta(cfg, run) == pytest.approx((4500 / 100, 100))
+    assert train.time_left(cfg, run) == pytest.approx((4500 / 100, 100))
     # rows read back from episodes.csv (strings, on resume) give the same
     as_text = [{k: str(v) for k, v in r.items()} for r in run]
-    assert train.eta(cfg, as_text) == train.eta(cfg, run)
+    assert train.time_left(cfg, as_text) == train.time_left(cfg, run)
 
 
 # ---- resume: an interrupted run continues exactly --------------------------------------------
@@ -310,21 +378,13 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--min-steps", "-1"], "--min-steps must be at least 0"),
                           (["--episodes", "two"], "--episodes: invalid int value"),
                           (["--mode", "race"], "--mode: train or compete"),
-                          (["--opponents", "pro,pro,pro"], "--opponents: 4 to 39 names"),
-                          (["--opponents", "pro,pro,pro,champion"], "--opponents: 4 to 39"),
-                          (["--start-kmh", "400"], "--start-kmh must be in [0, 300]"),
+                          (["--opponents", "pro,champion"], "--opponents: 1 to 39 names"),
+                          (["--opponents", ",".join(["pro"] * 40)], "--opponents: 1 to 39"),
+                          (["--start-kmh", "400"], "--start-kmh at most 300"),
+                          (["--start-kmh", "-1"], "--start-kmh must be at least 0"),
+                          (["--control-dt", "0"], "--control-dt must be positive"),
                           (["--steer-cost", "-0.1"], "--steer-cost must be at least 0"),
-                          (["--traffic", "--contact-cost", "-1"], "--contact-cost must be at least 0"),
-                          (["--traffic", "--mode", "train"], "--traffic trains and races in"),
-                          (["--traffic", "--fixed-start"], "no --fixed-start"),
-                          (["--contact-cost", "0.2"], "--contact-cost needs --traffic"),
-                          (["--headway-cost", "1"], "--headway-cost needs --traffic"),
-                          (["--traffic", "--headway-cost", "-1"], "--headway-cost must be at"),
-                          (["--traffic-share", "0.5"], "--traffic-share needs --traffic"),
-                          (["--traffic", "--traffic-share", "0"], "--traffic-share must be in"),
-                          (["--learn", "sectors"], "--learn sectors needs --traffic"),
-                          (["--traffic", "--learn", "some"], "--learn: all or sectors"),
-                          (["--traffic", "--init-actor", ""], "--learn sectors needs an --init"),
+                          (["--traffic"], "unrecognized arguments: --traffic"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -363,125 +423,3 @@ def test_eval_races_n_grids(tiny, tmp_path):
     assert seeds == [7, 8]
     grids = [np.load(out / f"eval{i}" / "eval_race.npz")["opponent_skills"] for i in (0, 1)]
     assert grids[0].tolist() != grids[1].tolist()        # two grids, shuffled by their seeds
-
-
-def test_a_tiny_traffic_run_trains_among_cars_seeing_them_and_races_as_it_saw(tiny, tmp_path):
-    # seed 5: its first episode among the cars, its second alone
-    run_dir = tiny_run(tmp_path, "traffic", "--traffic", "--learn", "all", "--contact-cost", "0.1",
-                       "--seed", "5",
-                       "--headway-cost", "0.5")
-    cfg = json.loads((run_dir / "config.json").read_text())
-    assert cfg["traffic"] and cfg["mode"] == "compete" and cfg["contact_cost"] == 0.1
-    env = train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "compete", 10, 1)
-    assert env.reward_kwargs == {"kappa": cfg["steer_cost"], "eta": 0.1, "zeta": 0.5}
-    assert not env.end_on_contact        # the races and selection drives go on after contact
-    assert train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "compete", 10, 1,
-                          training=True).end_on_contact
-    actor = DDPG.load_actor(run_dir / "actor_best.pt")
-    assert actor.obs_dim == 65
-    # its networks read the sectors as closeness to 50 m: alone, or with every car 50 m off
-    # or more, the 36 sectors' weights are idle; a car nearer counts
-    alone, _ = train.make_env(train.TrainConfig(**cfg), Track.aalborg(), "train", 10, 1).reset()
-    np.testing.assert_array_equal(alone[29:], 1.0)
-    idle = copy.deepcopy(actor.actor)
-    with torch.no_grad():
-        idle.net[0].weight[:, 29:] = 5.0
-        s = torch.from_numpy(alone)[None]
-        far, near = s.clone(), s.clone()
-        far[0, 29:] = 50.0 / 200.0                  # a car 50 m off in every sector
-        near[0, 29 + 18] = 20.0 / 200.0             # one 20 m ahead
-        for x in (s, far):
-            assert torch.equal(idle(x), actor.actor(x))
-        assert not torch.equal(idle(near), actor.actor(near))
-    race = np.load(run_dir / "eval_race.npz")
-    assert len(race["opponent_skills"]) == 9
-    # the training episodes: random points, and for about half of them random places and
-    # fields (the rest alone), every start seeded by the run
-    starts = [train.training_start(train.TrainConfig(**cfg), Track.aalborg(), k)[1]
-              for k in range(1, 201)]
-    assert max(s["start_s"] for s in starts) > 0.9 * Track.aalborg().length
-    among = [s for s in starts if "opponent_skills" in s]
-    assert 80 <= len(among) <= 120 and all(len(s) == 2 for s in starts if s not in among)
-    standing = [s for s in among if s["start_speed_kmh"] == 0.0]    # as races start
-    assert 0.35 * len(among) <= len(standing) <= 0.65 * len(among)
-    assert all(s["start_speed_kmh"] > 0.0 for s in starts if s not in among)
-    assert {s["start_position"] for s in among} == set(range(1, 11))
-    assert len({s["opponent_skills"] for s in among}) == len(among)
-    every = train.TrainConfig(**{**cfg, "traffic_share": 1.0})
-    assert all("opponent_skills" in train.training_start(every, Track.aalborg(), k)[1]
-               for k in range(1, 50))
-    # and each was driven where its start says: among the cars, or alone (training mode)
-    assert [r["mode"] for r in rows_of(run_dir / "episodes.csv")] == ["compete", "train"]
-    # its file says what it sees: it races seeing cars without --traffic; the paper's cannot
-    out = tmp_path / "eval"
-    train.main(["--eval", str(run_dir / "actor_best.pt"), "--mode", "compete",
-                "--eval-max-steps", "20", "--run-dir", str(out)])
-    assert json.loads((out / "config.json").read_text())["traffic"]
-    with pytest.raises(SystemExit, match="29 observations; --traffic needs one that sees"):
-        train.main(["--eval", str(tiny / "actor_best.pt"), "--traffic", "--run-dir", str(out)])
-
-
-def test_the_committed_actors_race_as_their_files_say(tmp_path):
-    results = Path(train.__file__).resolve().parent / "results"
-    for name, wide in (("actor_aalborg.pt", 29), ("actor_traffic.pt", 65)):
-        actor = DDPG.load_actor(results / name)
-        assert actor.obs_dim == wide
-        # the sectors (distance / 200 m) read as closeness to 50 m: k = 200 / 50; or none
-        scale = np.r_[np.zeros(29), np.full(wide - 29, 200.0 / 50.0)]
-        np.testing.assert_array_equal(actor.near_scale.numpy(), scale)
-        assert actor.actor.blind_steer == (wide == 65)     # the traffic actor steers by the road
-        out = tmp_path / name
-        train.main(["--eval", str(results / name), "--mode", "compete", "--eval-max-steps", "5",
-                    "--run-dir", str(out)])
-        assert json.loads((out / "config.json").read_text())["traffic"] == (wide == 65)
-
-
-def test_init_actor_starts_a_wider_actor_as_the_saved_one(tiny, tmp_path):
-    saved = DDPG.load_actor(tiny / "actor_best.pt")
-    cfg = train.TrainConfig(traffic=True, mode="compete")
-    env = train.make_env(cfg, Track.aalborg(), "compete", 10, 1)
-    wide = DDPG(65, env.action_space, hidden1=32, hidden2=64)
-    train.start_actor_from(wide, tiny / "actor_best.pt")
-    rng = np.random.default_rng(0)
-    for _ in range(5):                 # whatever the 36 sectors read, it acts as the saved one
-        obs = rng.uniform(-1, 1, 65).astype(np.float32)
-        np.testing.assert_allclose(wide.act(obs), saved.act(obs[:29]), atol=1e-6)
-        np.testing.assert_allclose(wide.actor_target(torch.from_numpy(obs)[None])[0].numpy(),
-                                   saved.act(obs[:29]), atol=1e-6)
-    with pytest.raises(SystemExit, match=r"--init-actor.*\(29 observations, layers .*\(32, 29\)"
-                                         r".*cannot start one of 65 observations"):
-        train.start_actor_from(DDPG(65, env.action_space), tiny / "actor_best.pt")
-
-
-def test_traffic_recipe_starts_from_the_paper_actor_and_only_the_sectors_weights_learn():
-    a = train.parse_args(["--traffic"])
-    assert a["learn"] == "sectors" and a["init_actor"] == train.PAPER_ACTOR
-    assert a["traffic_share"] == 1.0 and a["total_steps"] == a["min_steps"] == train.SECTORS_STEPS
-    assert a["ddpg"] == {**dataclasses.asdict(train.TrainConfig())["ddpg"], **train.SECTORS_DDPG}
-    mine = train.parse_args(["--traffic", "--ddpg", "actor_lr=0.001", "--traffic-share", "0.5"])
-    assert mine["ddpg"]["actor_lr"] == 0.001 and mine["ddpg"]["blind_steer"]
-    assert mine["traffic_share"] == 0.5
-    scratch = train.parse_args(["--traffic", "--learn", "all"])
-    assert "init_actor" not in scratch and "ddpg" not in scratch
-
-
-def test_learn_sectors_trains_the_sectors_weights_alone_also_after_a_resume(tiny, tmp_path):
-    saved = DDPG.load_actor(tiny / "actor_best.pt").actor.state_dict()
-    flags = ["--traffic", "--init-actor", str(tiny / "actor_best.pt"), "--seed", "6",
-             "--ddpg", "batch_size=8", "--ddpg", "critic_warmup_updates=0"]
-    run_dir = tiny_run(tmp_path, "frozen", *flags)
-    for actor_file in ("actor_last.pt", "actor_best.pt"):
-        mu = DDPG.load_actor(run_dir / actor_file).actor.state_dict()
-        for name, theta in saved.items():
-            kept = mu[name][:, :29] if name == "net.0.weight" else mu[name]
-            torch.testing.assert_close(kept, theta, rtol=0, atol=0)
-    last = DDPG.load_actor(run_dir / "actor_last.pt").actor.state_dict()["net.0.weight"]
-    assert last[:, 29:].abs().max() > 0        # the sectors' weights, 0 at the start, learnt
-    # resumed, the freeze holds: it is the run's config, not a step of its start
-    resumed = tmp_path / "resumed"
-    shutil.copytree(run_dir, resumed)
-    train.main(["--resume", str(resumed), "--episodes", "4"])
-    mu = DDPG.load_actor(resumed / "actor_last.pt").actor.state_dict()
-    torch.testing.assert_close(mu["net.0.weight"][:, :29], saved["net.0.weight"], rtol=0, atol=0)
-    torch.testing.assert_close(mu["net.4.weight"], saved["net.4.weight"], rtol=0, atol=0)
-    assert not torch.equal(mu["net.0.weight"][:, 29:], last[:, 29:])
