@@ -119,6 +119,9 @@ class ExplorationNoise:
             if v.shape != (act_dim,):
                 raise ValueError(f"DDPGConfig.{name} needs {act_dim} values, one per action, "
                                  f"got {tuple(v.tolist())}")
+        if cfg.stochastic_brake and act_dim < 3:
+            raise ValueError("DDPGConfig.stochastic_brake: acts on the brake, action 2, and "
+                             f"there are {act_dim} actions")
         self.gaussian_std = cfg.gaussian_sigma * (high - low) / 2
 
     def __call__(self, a):

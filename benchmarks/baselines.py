@@ -4,6 +4,7 @@ which of the paper's choices matter (our DDPG with one thing changed at a time).
     python benchmarks/baselines.py                # ddpg, td3, sac; seeds 0 1 2; 20,000 steps
     python benchmarks/baselines.py --ablations    # our DDPG, one change each; seeds 0 1
     python benchmarks/baselines.py --report       # the tables and the figure, training nothing
+    python benchmarks/baselines.py --only ddpg --seeds 0 --steps 150 --runs-dir /tmp/bl  # check
 
 Every learner trains on gym.make("TorcsAalborg-v0") with train.py's episodes: its bounds (2500
 steps, one lap), its steering cost and its random starts (train.training_start, episode by

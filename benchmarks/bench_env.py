@@ -6,6 +6,7 @@ step, alone, and a compete-mode step (torcs_env.PAPER_FIELD, 9 opponents). The t
 in one run, in interleaved repeats; the figures are medians over repeats.
 
     python benchmarks/bench_env.py [--steps 400] [--updates 50] [--repeats 7]
+    python benchmarks/bench_env.py --steps 40 --updates 5 --repeats 1    # a few seconds' check
 """
 import argparse
 import statistics

@@ -283,7 +283,7 @@ def test_only_contacts_of_ours_count_as_our_collisions():
     env.reset(seed=0)
     n, pushing = env.n_opponents, []
 
-    def drivers(*args):                    # every opponent brakes, but those in `pushing`
+    def drivers(*args):        # every opponent brakes, but those in `pushing` (0 = car 1)
         accel, brake = np.zeros(n), np.ones(n)
         accel[pushing], brake[pushing] = 1.0, 0.0
         return np.zeros(n), accel, brake
@@ -457,7 +457,7 @@ def one_driver(track, skill, s_driver, v, s_ours):
     x, y, h = track.point_at(s, d)
     rear = np.column_stack([x - 1.42 * np.cos(h), y - 1.42 * np.sin(h), h])
     controls = [c[0] for c in drivers.act(s, d, h, np.array([0.0, v]), np.full(2, 0.97), rear)]
-    lane, here = drivers.lane[0], int(s_driver)          # profile bins of 1 m
+    lane, here = drivers.lane[0], int(s_driver / E.PROFILE_DS)       # its profile bin
     return controls, drivers.lanes[lane, here], drivers.curvature[lane, here]
 
 

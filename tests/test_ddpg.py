@@ -672,22 +672,13 @@ def test_num_threads_sets_torchs_thread_count():
         torch.set_num_threads(before)
 
 
-def test_each_equation_has_exactly_one_home_in_code():
-    files = {p.name: p.read_text() for p in ROOT.glob("*.py")}
-    # a home is a comment opening with the tag "# eq. N" (or "# eqs. A-B", each of A..B) that
-    # ends there or goes on after ":" or ","; prose naming one ("# eq. 1 is a ...") is none
-    tags = {name: re.findall(r"#\s*eqs?\.\s*(\d+)(?:-(\d+))?(?=$|[:,])", code, re.M)
-            for name, code in files.items()}
-    for n in range(1, 11):
-        hits = [name for name, found in tags.items() for a, b in found
-                if int(a) <= n <= int(b or a)]
-        assert len(hits) == 1, f"'# eq. {n}' appears in {hits or 'no file'}"
-        assert hits == ["reward.py" if n == 10 else "ddpg.py"]
-    # The paper's eq. 8 is theta' (the actor's target), eq. 9 is w' (the critic's).
-    lines = files["ddpg.py"].splitlines()
+def test_eq8_tags_the_actors_target_and_eq9_the_critics():
+    # (one home per equation: tests/test_read_along.py) The paper's eq. 8 is theta', the
+    # actor's target; eq. 9 is w', the critic's: each tag on the line that updates its own
+    lines = (ROOT / "ddpg.py").read_text().splitlines()
     (eq8,) = [line for line in lines if "# eq. 8" in line]
     (eq9,) = [line for line in lines if "# eq. 9" in line]
-    assert "theta'" in eq8 and "theta" in eq8.split("#")[0]
+    assert "theta'" in eq8 and "theta_targ" in eq8.split("#")[0]
     assert "w'" in eq9 and "w_targ" in eq9.split("#")[0]
 
 
@@ -728,7 +719,8 @@ def test_the_action_space_must_be_figure2s_heads():
             DDPG(3, space, noise_mu=(0.0,) * len(low), noise_theta=(0.6,) * len(low),
                  noise_sigma=(0.3,) * len(low))
     # Pendulum's torque in [-2, 2], rescaled to [-1, 1]: one tanh head, one noise value each
-    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    one = np.ones(1, np.float32)
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -one, one)
     agent = DDPG(3, env.action_space, hidden1=8, hidden2=8, noise_mu=(0.0,),
                  noise_theta=(0.15,), noise_sigma=(0.2,))
     obs, _ = env.reset(seed=0)

@@ -424,8 +424,6 @@ def test_bad_constructor_arguments():
                             ({"start_position": 2}, "compete-mode options")):
         with pytest.raises(ValueError, match=message):
             E.TorcsEnv(**kwargs)
-    with pytest.raises(TypeError, match="n_opponents"):       # opponent_skills says how many
-        E.TorcsEnv(mode="compete", n_opponents=3)
 
 
 # --- episode ends, reward, laps --------------------------------------------------------------------

@@ -167,32 +167,70 @@ def test_units_are_converted(tmp_path):
     assert Track.from_torcs_xml(no_width).width == 15.0        # TORCS's default
 
 
-def test_spirals_are_torcs_constant_radius_steps(tmp_path):
-    # radius 20 -> 40 over 90 degrees and back, twice; 10 m steps: (20 + 40) / 2 * pi / 2 =
-    # 47.1 m long, so int(4.71) + 1 = 5 steps of radii 20, 25, 30, 35, 40 and equal length L,
-    # turning 90 degrees in all: L = (pi / 2) / sum(1 / r)
-    rows = []
-    for k in range(2):
-        for r0, r1 in ((20, 40), (40, 20)):
-            rows.append(f'<section name="a{k}{r0}"><attstr name="type" val="lft"/>'
-                        f'<attnum name="radius" unit="m" val="{r0}"/>'
-                        f'<attnum name="end radius" unit="m" val="{r1}"/>'
-                        f'<attnum name="arc" unit="deg" val="90"/></section>')
-    track = Track.from_torcs_xml(write_track(
-        tmp_path, "\n".join(rows),
-        main='<attnum name="width" val="8"/><attnum name="profil steps length" val="10"/>'))
-    radii = [20, 25, 30, 35, 40]
-    step = (math.pi / 2) / sum(1 / r for r in radii)
-    assert [s.steps for s in track.segments] == [5] * 4
-    assert track.length == pytest.approx(20 * step)
-    for k, r in enumerate(radii):                              # the middle of each step
-        assert track.curvature_at((k + 0.5) * step) == pytest.approx(1 / r)
-        assert track.curvature_at(5 * step + (k + 0.5) * step) == pytest.approx(1 / radii[-1 - k])
-    assert track.closure_gap_m < 1e-6                          # two-fold symmetric: it closes
-    # one step (no step length anywhere): TORCS's single arc at the start radius, as long as
-    # the mean radius times the arc
+SPIRAL = Path(__file__).resolve().parent / "tracks" / "spiral.xml"     # shipped with the tests
+
+
+def arcs_by_hand(radius, end_radius, arc_deg, steps):
+    """TORCS's steps of a left spiral, as (length, radius): radii evenly from radius to
+    end_radius, all as long, turning arc together; one step: an arc at the start radius as
+    long as the mean radius times the arc."""
+    arc = math.radians(arc_deg)
+    if steps == 1:
+        return [(0.5 * (radius + end_radius) * arc, radius)]
+    radii = [radius + k * (end_radius - radius) / (steps - 1) for k in range(steps)]
+    length = arc / sum(1.0 / r for r in radii)
+    return [(length, r) for r in radii]
+
+
+def test_spirals_are_torcs_constant_radius_steps():
+    track = Track.from_torcs_xml(SPIRAL)
+    # a1: "profil steps" 4; a2: 10 m steps, int(30 x pi / 3 / 10) + 1 = 4; a3: one step
+    assert [s.steps for s in track.segments] == [1, 4, 4, 1] * 2
+    half = ([(100.0, math.inf)] + arcs_by_hand(20.0, 40.0, 90.0, 4)
+            + arcs_by_hand(40.0, 20.0, 60.0, 4) + arcs_by_hand(30.0, 60.0, 20.0, 1))
+    pieces = half * 2
+    assert track.length == pytest.approx(sum(lg for lg, _ in pieces), rel=1e-12)
+    assert track.length == pytest.approx(2 * (100 + 4 * arcs_by_hand(20, 40, 90, 4)[0][0]
+                                              + 4 * arcs_by_hand(40, 20, 60, 4)[0][0]
+                                              + 45 * math.radians(20)), rel=1e-12)
+    # each step an arc: the centreline, integrated arc by arc from (0, 0) heading +x, passes
+    # through the ends of the steps with the heading they leave; a3 turns 30 degrees, not 20
+    x = y = heading = s = 0.0
+    ends = {}
+    for k, (lg, r) in enumerate(pieces):
+        turn = lg / r
+        if r == math.inf:
+            x, y = x + lg * math.cos(heading), y + lg * math.sin(heading)
+        else:                                  # about the centre r to the left
+            x += r * (math.sin(heading + turn) - math.sin(heading))
+            y -= r * (math.cos(heading + turn) - math.cos(heading))
+        heading, s = heading + turn, s + lg
+        ends[k] = heading
+        if s < track.length - 1e-9:
+            px, py, ph = track.point_at(s)
+            assert (px, py) == pytest.approx((x, y), abs=1e-6), k
+            assert math.cos(ph - heading) == pytest.approx(1.0, abs=1e-12), k
+        mid = s - 0.5 * lg
+        assert track.curvature_at(mid) == pytest.approx(0.0 if r == math.inf else 1.0 / r), k
+    # a1 turns exactly its 90 degrees, a1 + a2 exactly 150, the half 180, the loop 360
+    assert math.degrees(ends[4]) == pytest.approx(90.0)
+    assert math.degrees(ends[8]) == pytest.approx(150.0)
+    assert math.degrees(ends[9]) == pytest.approx(180.0)
+    assert math.degrees(heading) == pytest.approx(360.0)
+    assert (x, y) == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert track.closure_gap_m < 1e-6
+    # the same rule from the segment itself, and a car drives the loop
     one = Segment("x", "lft", radius=20.0, end_radius=40.0, arc=math.pi / 2, steps=1)
     assert one.pieces() == [(pytest.approx(30 * math.pi / 2), 1 / 20)]
+    four = Segment("x", "rgt", radius=20.0, end_radius=40.0, arc=math.pi / 2, steps=4)
+    assert four.pieces() == [(pytest.approx(lg), pytest.approx(-1 / r))
+                             for lg, r in arcs_by_hand(20.0, 40.0, 90.0, 4)]
+    env = E.TorcsEnv(track=SPIRAL)
+    _, info = env.reset(seed=0)
+    for _ in range(10):
+        _, _, terminated, _, info = env.step([0.5 * (info["angle"] - 0.5 * info["trackPos"]),
+                                              0.4, 0.0])
+    assert not terminated and info["distRaced"] > 3.0
 
 
 @pytest.mark.parametrize("body, message", [

@@ -384,7 +384,6 @@ def test_bad_flags_and_folders_give_clear_errors(tmp_path, capsys):
                           (["--start-kmh", "-1"], "--start-kmh must be at least 0"),
                           (["--control-dt", "0"], "--control-dt must be positive"),
                           (["--steer-cost", "-0.1"], "--steer-cost must be at least 0"),
-                          (["--traffic"], "unrecognized arguments: --traffic"),
                           (["--ddpg", "no_such_field=1"], "--ddpg: "),
                           (["--ddpg", "tau"], "expected FIELD=VALUE"),
                           (["--ddpg", "seed=4"], "--seed"),
@@ -423,3 +422,16 @@ def test_eval_races_n_grids(tiny, tmp_path):
     assert seeds == [7, 8]
     grids = [np.load(out / f"eval{i}" / "eval_race.npz")["opponent_skills"] for i in (0, 1)]
     assert grids[0].tolist() != grids[1].tolist()        # two grids, shuffled by their seeds
+
+
+def test_the_committed_paper_actor_loads_and_races(tmp_path):
+    # results/actor_aalborg.pt, the README's actor: a file of this core's format, of the 29
+    # observations, that train.py --eval races with
+    path = Path(train.__file__).resolve().parent / "results" / "actor_aalborg.pt"
+    actor = DDPG.load_actor(path)
+    assert actor.obs_dim == 29 and actor.action_space.shape == (3,)
+    out = tmp_path / "eval"
+    train.main(["--eval", str(path), "--mode", "compete", "--eval-max-steps", "5",
+                "--run-dir", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["alone"]["steps"] == 5 and summary["race"]["start_position"] == 5

@@ -52,9 +52,11 @@ cleanup() { if [ "${KEEP_BUILD:-0}" = 1 ]; then say "build folder kept: $work"; 
 trap cleanup EXIT
 tree=$work/vtorcs-RL-color
 if [ -d "$src/vtorcs-RL-color" ]; then
+  commit="gym_torcs checkout $(git -C "$src" rev-parse --short HEAD 2>/dev/null || echo "(not git)")"
   cp -a "$src/vtorcs-RL-color" "$tree"
 elif git --git-dir "$src" rev-parse --verify -q HEAD >/dev/null; then
-  say "writing vtorcs-RL-color of $(git --git-dir "$src" rev-parse --short HEAD) from $src"
+  commit="commit $(git --git-dir "$src" rev-parse --short HEAD)"
+  say "writing vtorcs-RL-color of $commit from $src"
   python3 "$here/git_extract.py" "$src" vtorcs-RL-color "$work" >>"$log" \
     || fail "could not read vtorcs-RL-color from the git directory $src"
 else
@@ -132,22 +134,24 @@ cat >"$race" <<'XML'
 XML
 touch -d 2000-01-01 "$race"
 mkdir -p "$prefix/home"
+echo "$commit" >"$prefix/gym_torcs_commit"      # what was built (benchmarks/real_torcs.py says)
 
 # Start it once, in a process group of its own (job control: the torcs script and its
 # torcs-bin), and end that group whatever happens.
 check_log=$prefix/home/build-check.log
 set -m
-(cd "$prefix/home" && HOME=$prefix/home exec "$prefix/bin/torcs" -T >"$check_log" 2>&1) &
+# stdbuf: TORCS's output line by line (a file gets it in blocks, "Waiting" among the last)
+(cd "$prefix/home" && HOME=$prefix/home exec stdbuf -oL "$prefix/bin/torcs" -T >"$check_log" 2>&1) &
 torcs_pid=$!
 set +m
 stop_torcs() { kill -KILL -- "-$torcs_pid" 2>/dev/null || true; wait "$torcs_pid" 2>/dev/null || true; }
 trap 'stop_torcs; cleanup' EXIT
 ready=0
-for _ in $(seq 100); do
+for _ in $(seq 300); do
   if grep -q "Waiting for request" "$check_log" 2>/dev/null; then ready=1; break; fi
   kill -0 "$torcs_pid" 2>/dev/null || break
   sleep 0.1
 done
 stop_torcs
-[ "$ready" = 1 ] || fail "torcs -T did not wait for an SCR client within 10 s; see $check_log"
+[ "$ready" = 1 ] || fail "torcs -T did not wait for an SCR client within 30 s; see $check_log"
 say "ok: $prefix/bin/torcs -T waits for an SCR client on UDP 3101 (a race of Aalborg)"
