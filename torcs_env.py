@@ -1,19 +1,15 @@
-"""A pure-numpy stand-in, on TORCS's own data, for TORCS as the paper uses it (§3.3, §4.2).
+"""TORCS as the paper uses it (§3.3, §4.2): a numpy stand-in built on TORCS's own data.
 
-- Track (§4.2: Aalborg): TORCS's track geometry, from the segment table of a track file.
-- Car: TORCS's car1-trb1 as an understeering kinematic bicycle whose tyres cannot pass a
-  friction ellipse, so that a car driven too fast slides (the drift §3.3 blames for wrong-way
-  exits); calibrated against real TORCS (benchmarks/real_torcs.py).
+- Track: the geometry TORCS builds from a track file's segments; §4.2's Aalborg is embedded.
+- Car: TORCS's car1-trb1, an understeering kinematic bicycle whose tyres cannot pass a friction
+  ellipse, so that a car driven too fast drifts (§4.2); calibrated against real TORCS
+  (benchmarks/real_torcs.py).
 - Sensors (§3.3, Table 1): SCR's readings and the reference implementation's 29 values, in
-  SCR's conventions (rangefinder angles clockwise; trackPos +1 and steering +1 to the left).
-- Opponents (§4.2: "9 other competitors"): TORCS's starting grid, scripted drivers in five skill
-  levels, contact and damage between cars, SCR's opponents sensor.
-- Environment: ``TorcsEnv``, gymnasium's API in training mode (alone) or compete mode (among
-  the opponents, ours 5th on the grid), with the paper's reward (reward.py) and episode ends;
-  a top-down renderer; the registration ``TorcsAalborg-v0``.
+  SCR's conventions (rangefinder angles clockwise; trackPos and steering +1 to the left).
+- Opponents (§4.2's "9 other competitors"): TORCS's grid, computer-driven cars, contact.
+- TorcsEnv (gymnasium): train mode alone, compete mode among the opponents (start_position 5:
+  §4.2 sets ours 5th), eq. 10's reward (reward.py), a top-down renderer; TorcsAalborg-v0.
 """
-from __future__ import annotations
-
 import bisect
 import functools
 import math
@@ -28,13 +24,11 @@ from gymnasium import spaces
 
 import reward as eq10
 
-# ---- Track: TORCS's segment table, the centreline and edges it builds, and queries on them ------
 
-
+# ---- Track: TORCS's segment table, the centreline and edges it builds, queries on them -------
 class Segment(NamedTuple):
-    """One entry of a TORCS segment list in SI units (m, rad): "str" (length ``lg``) or "lft" /
-    "rgt" (``radius``, ``end_radius`` = radius unless a spiral, ``arc`` > 0, spiral ``steps``)."""
-
+    """A TORCS segment, SI units: "str" (length ``lg``) or "lft" / "rgt" (``radius``,
+    ``end_radius`` = radius unless a spiral, ``arc`` > 0 rad, a spiral's ``steps``)."""
     name: str
     kind: str
     lg: float = 0.0
@@ -45,9 +39,8 @@ class Segment(NamedTuple):
 
     def pieces(self):
         """(length m, signed curvature 1/m, + left) of the constant-radius arcs TORCS builds
-        (track4.cpp): a spiral is ``steps`` arcs of equal length, radii evenly from radius to
-        end_radius, scaled to turn exactly ``arc`` together; with one step, it is one arc at
-        the start radius as long as the mean radius times arc (so it turns more than arc)."""
+        (track4.cpp): a spiral is ``steps`` equal arcs, radii evenly from radius to end_radius,
+        scaled to turn ``arc``; one step is one arc at radius, mean radius x arc long."""
         if self.kind == "str":
             return [(self.lg, 0.0)]
         side = 1.0 if self.kind == "lft" else -1.0
@@ -58,47 +51,36 @@ class Segment(NamedTuple):
         return [(step, side / r) for r in radii.tolist()]
 
 
-def _str(name, lg_m):
-    return Segment(name, "str", lg=lg_m)
-
-
-def _arc(name, kind, radius_m, arc_deg):
-    return Segment(name, kind, radius=radius_m, end_radius=radius_m, arc=math.radians(arc_deg))
-
-
-# TORCS 1.3.7 Aalborg, "Main Track" / "Track Segments" of tracks/road/aalborg/aalborg.xml in
+# TORCS 1.3.7 Aalborg: "Main Track" / "Track Segments" of tracks/road/aalborg/aalborg.xml in
 # Debian's torcs-data 1.3.7 (Free Art licence), in file order: straights (name, lg m), arcs
 # (name, direction, radius m, arc deg). The line is at the start of "10"; the loop is clockwise.
 AALBORG_WIDTH_M = 10.0
-AALBORG_SEGMENTS = (
-    _str("10", 120.0), _str("11", 59.94125), _arc("20", "rgt", 12.192, 45),
-    _arc("22", "rgt", 12.192, 30), _str("30", 20.00), _str("32", 71.44),
-    _arc("40", "rgt", 192.024, 15), _str("50", 27.432), _arc("60", "lft", 15.24, 90),
-    _str("70", 68.58), _arc("80", "rgt", 15.24, 135), _str("90", 45.72),
-    _arc("100", "rgt", 12.192, 90), _arc("110", "lft", 36.576, 45), _str("120", 6.096),
-    _arc("130", "lft", 12.192, 90), _str("140", 18.3873), _arc("150", "lft", 36.576, 40),
-    _arc("160", "rgt", 274.32, 20), _str("170", 15.576), _str("171", 6.0), _str("172", 15.0),
-    _arc("180", "rgt", 18.288, 90), _arc("190", "rgt", 626.364, 27),
-    _arc("200", "rgt", 374.904, 15), _str("210", 131.304), _str("215", 15.0),
-    _arc("220", "rgt", 12.192, 90), _str("230", 27.432), _arc("240", "rgt", 164.592, 30),
-    _str("250", 36.576), _arc("260", "lft", 64.008, 52), _arc("270", "lft", 15.24, 90),
-    _str("280", 192.024), _arc("290", "rgt", 39.624, 80), _arc("300", "rgt", 15.24, 100),
-    _arc("310", "lft", 15.24, 95), _str("320", 54.864), _arc("330", "rgt", 131.064, 45),
-    _str("340", 30.48), _arc("350", "lft", 123.444, 17), _str("360", 60.96),
-    _arc("370", "rgt", 15.24, 45), _arc("372", "rgt", 15.24, 126), _str("380", 48.768),
-    _arc("390", "lft", 66.92901, 104), _str("400", 58.434202), _str("403", 120.0),
-)
-
+AALBORG_SEGMENTS = tuple(
+    Segment(e[0], "str", lg=e[1]) if len(e) == 2 else
+    Segment(e[0], e[1], radius=e[2], end_radius=e[2], arc=math.radians(e[3])) for e in (
+        ("10", 120.0), ("11", 59.94125), ("20", "rgt", 12.192, 45), ("22", "rgt", 12.192, 30),
+        ("30", 20.00), ("32", 71.44), ("40", "rgt", 192.024, 15), ("50", 27.432),
+        ("60", "lft", 15.24, 90), ("70", 68.58), ("80", "rgt", 15.24, 135), ("90", 45.72),
+        ("100", "rgt", 12.192, 90), ("110", "lft", 36.576, 45), ("120", 6.096),
+        ("130", "lft", 12.192, 90), ("140", 18.3873), ("150", "lft", 36.576, 40),
+        ("160", "rgt", 274.32, 20), ("170", 15.576), ("171", 6.0), ("172", 15.0),
+        ("180", "rgt", 18.288, 90), ("190", "rgt", 626.364, 27), ("200", "rgt", 374.904, 15),
+        ("210", 131.304), ("215", 15.0), ("220", "rgt", 12.192, 90), ("230", 27.432),
+        ("240", "rgt", 164.592, 30), ("250", 36.576), ("260", "lft", 64.008, 52),
+        ("270", "lft", 15.24, 90), ("280", 192.024), ("290", "rgt", 39.624, 80),
+        ("300", "rgt", 15.24, 100), ("310", "lft", 15.24, 95), ("320", 54.864),
+        ("330", "rgt", 131.064, 45), ("340", 30.48), ("350", "lft", 123.444, 17),
+        ("360", 60.96), ("370", "rgt", 15.24, 45), ("372", "rgt", 15.24, 126), ("380", 48.768),
+        ("390", "lft", 66.92901, 104), ("400", 58.434202), ("403", 120.0)))
 # TORCS (params.cpp) reads each attnum in SI; a number without a unit is SI (an arc in rad).
 TORCS_UNITS = {"m": 1.0, "ft": 0.304801, "feet": 0.304801, "km": 1000.0, "cm": 0.01, "mm": 0.001,
                "in": 0.0254, "inch": 0.0254, "inches": 0.0254, "rad": 1.0, "deg": math.pi / 180}
 TORCS_DEFAULT_WIDTH_M = 15.0          # track4.cpp's width when "Main Track" gives none
-# The Header's "version" -> the list of "Main Track" TORCS reads the segments from
-SEGMENT_LISTS = {3: "segments", 4: "Track Segments"}
+SEGMENT_LISTS = {3: "segments", 4: "Track Segments"}   # Header "version" -> "Main Track"'s list
 MAX_CHORD_DEG, MAX_CHORD_M = 2.0, 2.0  # arcs are drawn as chords this fine, vertices on the arc
 MAX_CLOSURE_FRACTION, MAX_CLOSURE_DEG = 0.01, 2.0  # a loop missing its start by more is none
-# The DOCTYPE declares external entities (&default-surfaces; ...) naming files that are not
-# here: it is cut out and the references dropped, so that reading a track opens no other file.
+# The DOCTYPE's external entities (&default-surfaces; ...) name files not here: the DOCTYPE and
+# the references are cut, so that reading a track opens no other file.
 _DOCTYPE = re.compile(rb"<!DOCTYPE(?:[^\[>]|\[.*?\])*>", re.S)
 _ENTITY_REF = re.compile(rb"&(?!(?:amp|lt|gt|quot|apos|#\d+|#x[0-9a-fA-F]+);)[A-Za-z_:][\w.:-]*;")
 
@@ -113,11 +95,11 @@ def _attstr(section, name, default=None):
 
 
 def _attnum(section, name, where, default=None):
-    """The value of <attnum name=...> in ``section``, in SI units."""
+    """<attnum name=...> of ``section`` in SI units (required if no default)."""
     el = _child(section, "attnum", name)
-    if el is None and default is None:
-        raise ValueError(f"{where}: missing numeric attribute '{name}'")
     if el is None:
+        if default is None:
+            raise ValueError(f"{where}: missing numeric attribute '{name}'")
         return default
     raw, unit = el.get("val"), el.get("unit")
     try:
@@ -131,7 +113,7 @@ def _attnum(section, name, where, default=None):
 
 
 def _segment(el, step_length, where):
-    """A Segment from its <section>, or None for a section without a type (TORCS skips those)."""
+    """A Segment from its <section>, or None without a type (TORCS skips those)."""
     kind = _attstr(el, "type")
     if kind is None:
         return None
@@ -159,7 +141,7 @@ def _segment(el, step_length, where):
 
 
 def read_torcs_track(path):
-    """(segments, width, name) of the main track of a TORCS track file."""
+    """(segments, width, name) of a TORCS track file's main track (format 3 or 4)."""
     path = Path(path)
     try:
         root = ET.fromstring(_ENTITY_REF.sub(b"", _DOCTYPE.sub(b"", path.read_bytes(), count=1)))
@@ -188,32 +170,15 @@ def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi          # radians, to [-pi, pi)
 
 
-def _ray_hits(x, y, dx, dy, ax, ay, ex, ey):
-    """Distance r along unit rays (x, y) + r d to segments a + u e, 0 <= u <= 1 (Cramer's rule
-    on a - (x, y) = r d - u e; arrays broadcast), inf where a ray misses or runs parallel."""
-    wx, wy = ax - x, ay - y
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = dx * ey - dy * ex
-        r, u = (wx * ey - wy * ex) / den, (wx * dy - wy * dx) / den
-    r[~((r >= 0.0) & (np.abs(u - 0.5) <= 0.5))] = np.inf        # NaN (parallel) fails too
-    return r
-
-
 class Track:
-    """A closed, flat TORCS track of constant width: centreline, edges and queries on them.
-
-    Metres; the line is at arc length s = 0, at (0, 0), heading +x; cars drive toward
-    increasing s; offsets are + left (trackPos +1 at the left edge), headings anticlockwise.
-    The centreline's vertices lie on TORCS's arcs (chords of at most MAX_CHORD_DEG and
-    MAX_CHORD_M), ``s`` is the arc length at each. Between vertices i and i+1 a point is
-    P(s, d) = c(t) + d n(t), centre c and left normal n (exact at the vertices) linear in
-    t = (s - s_i) / (s_i+1 - s_i): the edges ``left`` and ``right`` are exactly d = +-width / 2,
-    and ``project`` inverts ``point_at`` exactly (trackPos is +-1 on the edges rays see). A
-    loop that misses its start (TORCS's, by up to 0.26 m) is closed by spreading the miss over
-    s. Attributes: name, length, width, segments, closure_gap_m, min_radius; the vertices'
-    (N, 2) centerline, left, right and (N,) s, heading, curvature (first vertex not repeated).
-    """
-
+    """A closed, flat TORCS track of constant width. Metres; the line is at arc length s = 0,
+    at (0, 0), heading +x; cars drive toward increasing s; offsets + left (trackPos +1 on the
+    left edge), headings anticlockwise. Between vertices i and i+1 (on TORCS's arcs), P(s, d) =
+    c(t) + d n(t), centre c and left normal n linear in t = (s - s_i) / (s_i+1 - s_i): the edges
+    are exactly d = +-width / 2 and ``project`` inverts ``point_at``. A loop that misses its
+    start (TORCS's, by up to 0.26 m) is closed by spreading the miss over s. Attributes: name,
+    length, width, segments, closure_gap_m, min_radius; per vertex (the first not repeated)
+    centerline, left, right (N, 2), s, heading, curvature (N,)."""
     WALK_STEPS = 8            # pieces a search from a car's last piece tries at most
 
     def __init__(self, segments, width, name="track", source=None):
@@ -252,8 +217,8 @@ class Track:
         self.centerline, self.heading = xy[:-1], _wrap(heading[:-1])
         self.left = self.centerline + 0.5 * self.width * normal[:-1]
         self.right = self.centerline - 0.5 * self.width * normal[:-1]
-        # piece i, vertex i to i+1 (the last back to 0): its centre c and left normal n at the
-        # start, and their changes dc, dn to the end; rows cx, cy, dcx, dcy, nx, ny, dnx, dny
+        # piece i, vertex i to i+1 (the last back to 0): centre c and left normal n at its start
+        # and their changes dc, dn to its end, as rows cx, cy, dcx, dcy, nx, ny, dnx, dny
         c, n = xy, normal
         self._pieces = np.vstack((c[:-1].T, np.diff(c, axis=0).T, n[:-1].T, np.diff(n, axis=0).T))
         self._piece_rows = list(zip(*self._pieces.tolist()))     # as plain floats
@@ -273,17 +238,13 @@ class Track:
 
     @classmethod
     def from_torcs_xml(cls, path):
-        """The main track of a TORCS track file (format 3 or 4) as TORCS builds it, but flat
-        (no elevation or banking) and of the main track's width throughout."""
+        """A TORCS track file's main track as TORCS builds it, but flat and of one width."""
         return cls(*read_torcs_track(path), str(path))
 
     def _solve(self, i, px, py):
-        """(t, d) of point (px, py) in piece i's coordinates: P = c + t dc + d (n + t dn), in
-        the piece when 0 <= t <= 1 (NaN if no t). P lies on the line across the track at t,
-        so q = P - c - t dc is parallel to n + t dn: cross(q - t dc, n + t dn) = 0, with
-        cross(u, v) = u_x v_y - u_y v_x, is a quadratic a t^2 + b t + c = 0 (a = 0 on
-        straights, whose normals do not turn); the piece's root is the one near -c / b. Then d
-        is q's length along n + t dn: trackPos is d / (width / 2)."""
+        """(t, d) of point P = (px, py) in piece i, P = c + t dc + d (n + t dn), inside for 0 <=
+        t <= 1 (NaN: no t). With q = P - c, cross(q - t dc, n + t dn) = 0 is a quadratic a t^2
+        + b t + c = 0 (a = 0 on straights) whose root near -c / b is the piece's."""
         cx, cy, dcx, dcy, nx, ny, dnx, dny = self._piece_rows[i]
         qx, qy = px - cx, py - cy
         a = -(dcx * dny - dcy * dnx)
@@ -294,7 +255,7 @@ class Track:
         if disc < 0.0 or den == 0.0:
             return math.nan, math.nan
         t = 2.0 * c / den
-        mx, my = nx + t * dnx, ny + t * dny
+        mx, my = nx + t * dnx, ny + t * dny                       # d: q - t dc along n + t dn
         return t, ((qx - t * dcx) * mx + (qy - t * dcy) * my) / abs(complex(mx, my)) ** 2
 
     def _find(self, px, py, hint):
@@ -325,9 +286,8 @@ class Track:
         return i, 0.0, (px - cx[i]) * nx[i] + (py - cy[i]) * ny[i]
 
     def locate(self, x, y, hint=None):
-        """(piece, s, offset, heading) arrays of points (x, y). hint: each point's piece at the
-        previous step, to walk from (WALK_STEPS at most); without, or if that finds no place
-        within a track width of the axis, the whole loop is searched."""
+        """(piece, s, offset, heading) arrays of points (x, y); hint: each one's last piece (if
+        none, or nothing found within a track width from it, the loop is searched)."""
         xs, ys = np.asarray(x, float).ravel().tolist(), np.asarray(y, float).ravel().tolist()
         hints = [None] * len(xs) if hint is None else np.asarray(hint).tolist()
         piece, t, d = (np.array(v) for v in zip(*map(self._find, xs, ys, hints)))
@@ -335,8 +295,7 @@ class Track:
                 _wrap(self._h0[piece] + t * self._dh[piece]))
 
     def project(self, x, y):
-        """(s in [0, length), offset from the axis (m, + left; +-width/2 on the edges), the axis's
-        heading) of point(s) (x, y): floats for floats, arrays for arrays."""
+        """(s in [0, length), offset (m, + left), the axis's heading) of point(s) (x, y)."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
         if not np.all(np.isfinite(x) & np.isfinite(y)):
             raise ValueError(f"project: position must be finite, got ({x}, {y})")
@@ -349,8 +308,7 @@ class Track:
         return i, (s - self.s[i]) / self._ds[i]
 
     def point_at(self, s, offset=0.0):
-        """(x, y, heading) at arc length s (modulo length) and offset (m, + left); floats or
-        arrays (broadcast)."""
+        """(x, y, heading) at arc length s (modulo length), offset (m, + left); broadcast."""
         i, t = self._piece_at(s)
         cx, cy, dcx, dcy, nx, ny, dnx, dny = self._pieces[:, i]
         x = cx + t * dcx + offset * (nx + t * dnx)
@@ -366,15 +324,18 @@ class Track:
         return float(k) if np.ndim(k) == 0 else k
 
     def rangefinders(self, x, y, yaw, angles_deg, max_range=200.0):
-        """Distance (m) along each ray from (x, y) to its first crossing of an edge, or max_range;
-        angles_deg are SCR's: degrees CLOCKWISE from the heading yaw (-45 looks 45 degrees
-        left). Exact intersections with ``left`` and ``right`` from any pose, cars unseen (as
-        in SCR): every ray against every edge segment whose circle comes within max_range."""
+        """Distance (m) along each ray from (x, y) to the first edge, at most max_range; SCR's
+        angles_deg, CLOCKWISE from the heading yaw (-45 looks 45 degrees left); cars unseen."""
         rays = yaw - np.radians(angles_deg)                    # anticlockwise, as yaw
         near = np.hypot(*(self._edge_mid - (x, y)).T) <= max_range + self._edge_half
-        ax, ay, ex, ey = self._edges[:, near]
-        hits = _ray_hits(x, y, np.cos(rays)[:, None], np.sin(rays)[:, None], ax, ay, ex, ey)
-        return hits.min(axis=1, initial=float(max_range))
+        ax, ay, ex, ey = self._edges[:, near]                  # the edges within range
+        dx, dy = np.cos(rays)[:, None], np.sin(rays)[:, None]
+        wx, wy = ax - x, ay - y            # ray (x, y) + r d meets edge a + u e (0 <= u <= 1)
+        with np.errstate(divide="ignore", invalid="ignore"):  # where a - (x, y) = r d - u e
+            den = dx * ey - dy * ex
+            r, u = (wx * ey - wy * ex) / den, (wx * dy - wy * dx) / den
+        r[~((r >= 0.0) & (np.abs(u - 0.5) <= 0.5))] = np.inf     # misses; NaN (parallel) too
+        return r.min(axis=1, initial=float(max_range))
 
 
 def load_track(spec):
@@ -382,80 +343,61 @@ def load_track(spec):
     return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
 
 
-# ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit -----------
+# ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit ---------
 # car1-trb1 (SCR's car) as the reference's TORCS build has it (vtorcs-RL-color: ../shared/
-# torcs-tracks/car1-trb1.vtorcs.xml), its file's sections; CALIBRATED: fitted to that TORCS's
-# own launch, stops and corners (python benchmarks/real_torcs.py --torcs PREFIX).
+# torcs-tracks/car1-trb1.vtorcs.xml; comments name its sections). CALIBRATED: fitted to that
+# TORCS's own launches, stops and corners by python benchmarks/real_torcs.py --torcs PREFIX.
 CAR_LENGTH, CAR_WIDTH = 4.52, 1.94          # Car: body length, width (m)
 MASS = 1150.0                               # Car: mass (kg), fuel included
 CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
 STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; steer.cpp's limit)
-# The grip is an ellipse, in g times (1 + downforce / weight): along the heading (braking) and
-# across it (cornering). TORCS multiplies mu by the surface's friction (aalborg.xml,
-# asphalt-aa-bw1: 1.2): 1.92. CALIBRATED (stops, corners, step steers): the peaks below, and
-# past the ellipse a sliding tyre keeps SLIDING_GRIP of them (Wheels: dynamic friction 80%).
-GRIP_ALONG = 2.9
-GRIP_ACROSS = 1.6
-SLIDING_GRIP = 0.8
-# CALIBRATED (launch, with the gear shifts' pauses): a spinning tyre's drive; a little above its
-# dynamic friction (Wheels: 80%) of mu x friction, 1.54.
-GRIP_SPINNING = 1.7
-# CALIBRATED (step steers of 0.1 to full lock, 45-120 km/h, six pedal settings; small steers at
-# 125 km/h): how TORCS's car answers the steering (car_advance, step 3). Understeer: the heading
-# turns at u tan(delta) / (L (1 + (1 + POWER_UNDERSTEER accel) (u / UNDERSTEER_MS)^2)), more
-# under power (Rear Differential: limited slip, locking as it drives). The front tyres' limit:
-# YAW_LIMIT_RAD_S, over 1 + YAW_LIMIT_POWER_S_PER_M accel u under power; braked, the front
-# tyres lose it as 1 - (brake / lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower
-# against an open one. The rear tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate),
-# so that above 27 m/s the CG's speedY points out of the turn, as TORCS's does, reached with a
-# lag of REAR_SLIP_LAG_S (the speedY of weaves and one-message pulses).
-UNDERSTEER_MS = 90.0
-POWER_UNDERSTEER = 1.7
-YAW_LIMIT_RAD_S = 1.3
-YAW_LIMIT_POWER_S_PER_M = 0.03
+# The grip is an ellipse in g x (1 + downforce / weight), along the heading (braking) and across
+# it (cornering); TORCS's mu x the surface's friction (aalborg.xml, asphalt-aa-bw1: 1.2) is 1.92.
+GRIP_ALONG, GRIP_ACROSS = 2.9, 1.6  # CALIBRATED (stops, corners, step steers): the peaks
+SLIDING_GRIP = 0.8       # CALIBRATED (alike): kept past the ellipse (Wheels: dynamic friction)
+GRIP_SPINNING = 1.7      # CALIBRATED (launches): a spinning tyre's drive (80% x 1.92 is 1.54)
+# CALIBRATED (step steers of 0.1 to full lock at 45-120 km/h, six pedal settings): the steering
+# (car_advance, step 3). The heading turns at u tan(delta) / effective_wheelbase (understeer,
+# more under power: the Rear Differential's limited slip), at most the front tyres' limit
+# YAW_LIMIT_RAD_S / (1 + YAW_LIMIT_POWER_S_PER_M accel u), lost braking as 1 - (brake /
+# lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower against an open one. The rear
+# tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate), so that above 27 m/s the
+# CG's speedY points out of the turn as TORCS's does, lagging by REAR_SLIP_LAG_S.
+UNDERSTEER_MS, POWER_UNDERSTEER = 90.0, 1.7
+YAW_LIMIT_RAD_S, YAW_LIMIT_POWER_S_PER_M = 1.3, 0.03
 FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
 REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.05
-# Rolling radius = rim radius + tyre height: 18" rims, 255/40 front, 330/30 rear.
-WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 0.331 m
-WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 0.328 m
+WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 18" rim + 255/40 tyre: 0.331 m
+WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 18" rim + 330/30 tyre: 0.328 m
 WHEEL_Y_FRONT, WHEEL_Y_REAR = 0.84, 0.80    # Wheels: ypos (half tracks, m)
-# Drivetrain: RWD, so the driven axle carries the static rear share of the weight, 1.22/2.64.
-REAR_LOAD_SHARE = CG_TO_FRONT / WHEELBASE
-# In a steady turn the front tyres carry 1.42/2.64 of the cornering force (the moments about the
-# CG balance); it stands square to the steered wheels, so tan(delta) of it pulls against the motion.
-FRONT_TURN_SHARE = CG_TO_REAR / WHEELBASE
-# Engine: data points, at 0, 1000, ..., 10000 rpm
+REAR_LOAD_SHARE = CG_TO_FRONT / WHEELBASE   # RWD: the driven axle's static share of the weight
+FRONT_TURN_SHARE = CG_TO_REAR / WHEELBASE   # the front tyres' share of a turn's force
+# Engine: torque at 0, 1000, ..., 10000 rpm
 TORQUE_NM = (100.0, 160.0, 190.0, 280.0, 350.0, 405.0, 443.0, 465.0, 483.0, 415.0, 360.0)
 REV_LIMIT, REV_MAX, IDLE_RPM = 9152.0, 10000.0, 900.0     # Engine: revs limiter, maxi, tickover
 GEAR_RATIO = (0.0, 3.0, 1.9, 1.4, 1.1, 0.9, 0.77)         # Gearbox: 1st-6th (index = gear)
 FINAL_DRIVE = 4.5                           # Rear Differential: ratio
 EFFICIENCY = 0.95 * 0.9625     # Gearbox: gears' efficiency (0.94-0.983), Rear Differential's
-# Automatic gearbox by speed, the reference client's rule: up at 50, 80, 110, 140, 170 km/h.
-# Down 10 km/h lower, so that the box does not hunt at a threshold.  Index = current gear.
+# The reference client's gearbox: up at 50, 80, 110, 140, 170 km/h, down 10 km/h lower (so that
+# it does not hunt at a threshold); index = current gear.
 UPSHIFT_MS = tuple(v / 3.6 for v in (0, 50, 80, 110, 140, 170, math.inf))
 DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
-# Below this engine speed the clutch slips in first gear, so a standing start has torque
-# (the engine is held at IDLE + accel * (LAUNCH_RPM - IDLE)), as a driver slips the clutch.
-LAUNCH_RPM = 4000.0
+LAUNCH_RPM = 4000.0      # in first gear the clutch slips, engine at IDLE + accel (LAUNCH - IDLE)
 SHIFT_S = 0.15                              # Gearbox: shift time, without drive
-# Brakes: TORCS's brake torque is pressure x piston area x pad mu x disc radius, with 54% of
-# the 29 MPa to the front; summed over the 380 mm front and 330 mm rear discs it asks for
-# about 43 m/s^2 (BRAKE_TORQUE_DECEL), far beyond the tyres, so full brake is grip-limited (no
-# ABS). CALIBRATED (brakes of 0.1 to 0.5 from 60 and 100 km/h): TORCS's car slows as 35 m/s^2
-# would. Where the pedal's torque is past the tyres' grip along, the wheels lock and slide:
-# TORCS's wheelSpinVel then reads 0, and its car slows alike whatever the pedal past that
-# (python benchmarks/real_torcs.py: the lock programs).
-BRAKE_DECEL, BRAKE_TORQUE_DECEL = 35.0, 43.0
-# CALIBRATED (the brake alone from 60, 90 and 150 km/h): short of the lock a braked wheel turns
-# slower than it rolls, by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
-# torque over the grip along: a few per cent at a light pedal, all of it (locked) at x = 1;
-# the rear wheels slip REAR_BRAKE_SLIP of the front ones' ratio.
+# Brakes: pressure x piston area x pad mu x disc radius (54% of 29 MPa to the 380 mm front discs,
+# the rest to the 330 mm rear) ask about 43 m/s^2, far past the tyres: full brake is grip-limited
+# (no ABS), and where the pedal's torque passes the grip along the wheels lock (wheelSpinVel 0).
+BRAKE_DECEL = 35.0       # CALIBRATED (brakes of 0.1-0.5 from 60, 100 km/h; the lock programs)
+BRAKE_TORQUE_DECEL = 43.0     # the pedal's full torque, as a deceleration (m/s^2; no ABS)
+# CALIBRATED (the brake alone from 60, 90, 150 km/h): short of the lock a braked wheel turns
+# slower than it rolls by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
+# torque over the grip along; the rear ones slip REAR_BRAKE_SLIP of that.
 BRAKE_SLIP, REAR_BRAKE_SLIP = 0.08, 0.33
 ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
-# Aerodynamics as TORCS's simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345,
-# A 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
+# Aerodynamics as simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345, A
+# 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
 # 0.69 + 0.70 times the ground effect at the static ride heights (about 1.41) + 4 x the wings'.
 _WINGS = 0.25 * math.sin(math.radians(6)) + 0.7 * math.sin(math.radians(14))
 DRAG_PER_MASS = (0.645 * 0.345 * 1.92 + 1.23 * _WINGS) / MASS
@@ -463,23 +405,17 @@ DOWNFORCE_PER_MASS = ((0.69 + 0.70) * 1.41 + 4 * 1.23 * _WINGS) / MASS
 G = 9.81
 ROLLING_RESISTANCE = 0.015                  # tarmac: rolling drag as a fraction of weight
 OFF_TRACK_GRIP, OFF_TRACK_ROLLING = 0.6, 0.12    # grass/sand past the edges (|trackPos| > 1)
-# How much faster than its velocity a sliding car may yaw (rad/s): enough to spin a car that is
-# driven past the limit at full lock, small against the yaw rates of ordinary cornering.
-SLIDE_YAW_RATE = 1.0
-# Surface speed of the driven wheels over the ground per m/s^2 of drive the tyres cannot pass
-# on (wheelspin at launch); it raises rpm and the rear wheelSpinVel readings.
-WHEELSPIN_S = 0.5
+SLIDE_YAW_RATE = 1.0     # rad/s past the velocity's turn: spins a car over-driven at full lock
+WHEELSPIN_S = 0.5        # driven wheels' slip speed (m/s) per m/s^2 of drive not passed on
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's rad/s (1.047 x rpm)
 
 
 class CarState:
-    """One car. Its reference point is the REAR AXLE's centre (the kinematic bicycle's pivot;
-    the CG is CG_TO_REAR ahead): position (x, y), world velocity (vx, vy), heading yaw (rad,
-    anticlockwise from +x) and yaw_rate; steer the front wheels' angle (a fraction of the
-    lock); rear_slip the rear axle's modelled sideways slip (m/s, to the left), wheelspin the
-    drive the rear tyres could not pass on, shifting the time (s) left of a gear change,
-    a_limit the last substep's cornering limit (m/s^2)."""
+    """One car, placed by its REAR AXLE's centre (the bicycle's pivot; the CG is CG_TO_REAR
+    ahead): (x, y), world velocity (vx, vy), yaw (rad, anticlockwise from +x), yaw_rate; steer
+    the front wheels' angle / lock; rear_slip (m/s, + left); wheelspin, the drive the rear
+    tyres did not pass on; shifting, s left of a gear change; a_limit, the last cornering limit."""
     __slots__ = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "rear_slip", "gear", "rpm",
                  "wheelspin", "a_limit", "shifting", "steer")
 
@@ -507,17 +443,8 @@ def automatic_gear(gear, u):
 
 
 def effective_wheelbase(u, accel=0.0):
-    """The wheelbase a kinematic bicycle would need to turn as the understeering car does at
-    speed u (m/s) and throttle accel: its heading turns at u tan(delta) / effective_wheelbase."""
+    """The understeering car turns at u tan(delta) / effective_wheelbase (u in m/s)."""
     return WHEELBASE * (1.0 + (1.0 + POWER_UNDERSTEER * accel) * (u / UNDERSTEER_MS) ** 2)
-
-
-def yaw_limit(accel, brake, u):
-    """The fastest the heading can turn (rad/s) at speed u, the front tyres' limit: lower under
-    power, and as the brake nears the one that locks the front wheels."""
-    unlocked = 1.0 - (brake / front_lock_brake(accel)) ** 2
-    unlocked = unlocked * (unlocked > 0.0)          # 0 past the lock (floats or arrays alike)
-    return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
 
 
 def front_lock_brake(accel):
@@ -525,18 +452,23 @@ def front_lock_brake(accel):
     return FRONT_LOCK_BRAKE + (FRONT_LOCK_BRAKE_AT_FULL_THROTTLE - FRONT_LOCK_BRAKE) * accel
 
 
+def yaw_limit(accel, brake, u):
+    """The front tyres' limit on the turn (rad/s): lower under power and braking."""
+    unlocked = 1.0 - (brake / front_lock_brake(accel)) ** 2
+    unlocked = unlocked * (unlocked > 0.0)          # 0 past the lock (floats or arrays alike)
+    return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
+
+
 def turn_keeping_brake(v, curvature, accel):
-    """The hardest brake (pedal) that leaves the front tyres the turn v curvature, with
-    TURN_MARGIN: the scripted drivers' cap when braking in a turn, and their profiles'."""
+    """The hardest brake leaving the front tyres the turn v curvature with TURN_MARGIN."""
     turn_share = np.abs(v * curvature) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
     return front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0)
 
 
 def full_lock_speed(curvature):
-    """The highest speed (m/s) at which full lock, pedals up, still turns the car on a line of
-    this curvature (1/m; an array): v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r =
-    v tan(lock) / effective_wheelbase(v), is a quadratic in v^2 (0 where even a crawl is too
-    fast)."""
+    """The top speed (m/s) at which full lock, pedals up, turns on this curvature (an array):
+    v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r = v tan(lock) / effective_wheelbase,
+    is a quadratic in v^2 (0: even a crawl is too fast)."""
     k_sq = (WHEELBASE / math.tan(STEER_LOCK)) ** 2
     a = k_sq / UNDERSTEER_MS ** 4
     b = 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
@@ -546,37 +478,16 @@ def full_lock_speed(curvature):
 
 
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
-    """Advance ``car`` by one physics substep of dt s: steer in [-1, 1] (+1 full left lock),
-    accel and brake in [0, 1], grip multiplies the tyres' mu (1 on tarmac), rolling is the
-    surface's rolling drag per weight. Returns the grip used (1: on the ellipse, sliding).
-
-    0. The front wheels turn toward steer at most STEER_SPEED; the rest reads their angle.
-    1. Drag slows the body along its velocity (the air, not the tyres).
-    2. The engine (torque curve x throttle, through gear and final drive) drives the rear
-       wheels, at most what the rear axle's share of the grip passes on (the rest spins them),
-       none for SHIFT_S after a gear change; brake, rolling drag, engine braking and the
-       steered front tyres' pull (FRONT_TURN_SHARE u r tan(delta), from the last substep's
-       turn) slow the car, never reverse it (with the throttle both act, as in TORCS: a firm
-       brake wins).
-    3. The kinematic bicycle (the rear axle moves along the heading, slipping REAR_SLIP_S2 r u'^2
-       outward; the heading turns at r = u' tan(delta) / effective_wheelbase(u, accel), u' the
-       speed after step 2: understeer; eased toward the front tyres' limit
-       r_max = yaw_limit(accel, brake, u) as r / sqrt(1 + (r / r_max)^2)) says where the
-       velocity should be after dt; the tyres must supply that acceleration. Beyond the
-       friction ellipse (a_along / GRIP_ALONG)^2 + (a_across / GRIP_ACROSS)^2 <=
-       (g + downforce / m)^2, or with the wheels locked (brake x BRAKE_TORQUE_DECEL past the
-       grip along), they give at most SLIDING_GRIP of the limit in its direction: the car
-       slides, its velocity lagging the heading.
-    4. Sliding, the heading turns with the velocity plus at most SLIDE_YAW_RATE toward the
-       steering: an over-driven car spins, a mildly sliding one recovers as it unwinds.
-    """
-    turn_most = STEER_SPEED * dt / STEER_LOCK
+    """Advance ``car`` one substep of dt s: steer in [-1, 1] (+1 full left), accel and brake in
+    [0, 1]; grip scales the tyres' mu (1 on tarmac), rolling is the surface's drag per weight.
+    Returns the grip used (1: on the ellipse, sliding). Steps 0-4 are marked below."""
+    turn_most = STEER_SPEED * dt / STEER_LOCK      # 0. the front wheels turn at most this far
     car.steer = steer = car.steer + min(max(steer - car.steer, -turn_most), turn_most)
-    drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt
+    drag = 1.0 - DRAG_PER_MASS * math.hypot(car.vx, car.vy) * dt    # 1. air drag on the body
     vx, vy = car.vx * drag, car.vy * drag
     u = vx * math.cos(car.yaw) + vy * math.sin(car.yaw)          # speed along the heading
-    car.shifting = max(car.shifting - dt, 0.0)
-    gear = automatic_gear(car.gear, u)
+    car.shifting = max(car.shifting - dt, 0.0)     # 2. drive: torque curve x throttle, gear,
+    gear = automatic_gear(car.gear, u)             # final drive, none for SHIFT_S after a shift
     if gear != car.gear:
         car.gear, car.shifting = gear, SHIFT_S
     ratio = GEAR_RATIO[car.gear] * FINAL_DRIVE
@@ -590,12 +501,18 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     a_drive = accel * torque * per_nm if rpm < REV_LIMIT and not car.shifting else 0.0
     weight = grip * (G + DOWNFORCE_PER_MASS * u * u)          # per mass, times the surface's
     a_along, a_across = GRIP_ALONG * weight, GRIP_ACROSS * weight
+    # the rear axle's share of the grip passes the drive on; the rest spins the wheels
     car.wheelspin = max(a_drive - REAR_LOAD_SHARE * GRIP_SPINNING * weight, 0.0)
     u_free = u + (a_drive - car.wheelspin) * dt
+    # brake, rolling drag, engine braking and the steered front tyres' pull (last substep's
+    # turn) slow the car, never reversing it; with the throttle both act: a firm brake wins
     engine_brake = (1.0 - accel) * ENGINE_BRAKE_NM * rpm / REV_MAX * per_nm
     steer_drag = abs(u * car.yaw_rate * math.tan(steer * STEER_LOCK)) * FRONT_TURN_SHARE
     resist = (brake * BRAKE_DECEL + rolling * G + engine_brake + steer_drag) * dt
-    u_target = u_free - min(max(u_free, -resist), resist)         # stops, never reverses
+    u_target = u_free - min(max(u_free, -resist), resist)
+    # 3. the bicycle: where the velocity should be after dt. The heading turns at the
+    # understeering rate, eased toward the front tyres' limit as r / sqrt(1 + (r / r_max)^2);
+    # the rear axle moves along it, slipping outward
     yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u, accel)
     r_max = yaw_limit(accel, brake, u)
     yaw_rate = yaw_rate / math.sqrt(1.0 + (yaw_rate / r_max) ** 2) if r_max > 0.0 else 0.0
@@ -604,13 +521,17 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     car.rear_slip += (slip - car.rear_slip) * min(dt / REAR_SLIP_LAG_S, 1.0)
     ax = (u_target * math.cos(yaw_kin) - car.rear_slip * math.sin(yaw_kin) - vx) / dt
     ay = (u_target * math.sin(yaw_kin) + car.rear_slip * math.cos(yaw_kin) - vy) / dt
+    # the tyres must supply that acceleration: within the friction ellipse, else (or locked
+    # by the pedal's torque) SLIDING_GRIP of the limit in its direction
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     use = math.hypot((ax * cos_yaw + ay * sin_yaw) / a_along,
                      (ay * cos_yaw - ax * sin_yaw) / a_across)       # 1 on the ellipse
     locked = brake * BRAKE_TORQUE_DECEL > a_along       # the pedal's torque beats the tyres
     scale = SLIDING_GRIP / max(use, SLIDING_GRIP) if locked or use > 1.0 else 1.0
     vx_new, vy_new = vx + ax * scale * dt, vy + ay * scale * dt
-    if scale < 1.0:
+    if scale < 1.0:   # 4. sliding, §4.2's "drifting" (its wrong-way exits): the heading turns
+        # with the velocity, plus at most SLIDE_YAW_RATE toward the steering (a spin if over-
+        # driven; a mild slide recovers as it unwinds)
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt
         yaw_rate = turn + min(max(yaw_rate - turn, -SLIDE_YAW_RATE), SLIDE_YAW_RATE)
     car.yaw, car.yaw_rate, car.vx, car.vy = car.yaw + yaw_rate * dt, yaw_rate, vx_new, vy_new
@@ -620,11 +541,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
 
 
 def car_readings(car, brake=0.0):
-    """SCR's readings of the car at its CG (SI): speed_x along the heading, speed_y to the left
-    (m/s), the wheels' spin (rad/s: front right, front left, rear right, rear left, each from
-    its own rolling speed, the rear ones plus wheelspin, slowed by the brake's slip; all 0
-    while the brake locks them: brake x BRAKE_TORQUE_DECEL beyond the grip along,
-    GRIP_ALONG / GRIP_ACROSS x a_limit)."""
+    """SCR's readings at the CG: speed_x along the heading, speed_y to the left (m/s), the
+    wheels' spin (rad/s; FR, FL, RR, RL, slowed by the brake's slip, 0 once it locks them)."""
     cos_yaw, sin_yaw = math.cos(car.yaw), math.sin(car.yaw)
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
@@ -644,9 +562,9 @@ def car_readings(car, brake=0.0):
     return u, w + r * CG_TO_REAR, wheel_spin
 
 
-# ---- Sensors: SCR's readings and the reference implementation's 29-value observation (§3.3) -----
+# ---- Sensors (§3.3, Table 1): SCR's readings and the reference implementation's 29 values -----
 # Rangefinder fans in SCR's convention: degrees CLOCKWISE from the car's heading, so a negative
-# angle points to the left and track[0] of the reference fan is the ray 45 degrees to the left.
+# angle points left and track[0] of the reference fan is the ray 45 degrees to the left.
 REFERENCE_ANGLES = (-45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
                     0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0)    # the reference client's
 SCR_ANGLES = tuple(float(a) for a in range(-90, 91, 10))               # the SCR server's default
@@ -678,9 +596,9 @@ def scaled_observation(angle, track, track_pos, speed_x, speed_y, speed_z, wheel
 
 
 def opponents_sensor(x, y, yaw, xs, ys):
-    """SCR's opponents sensor, as the SCR server computes it: each car's angle from our heading,
-    CLOCKWISE, in [-180, 180); sector k, [-180 + 10 k, -170 + 10 k), reads the centre distance
-    (m) of its nearest car under OPPONENT_NONE away, else OPPONENT_NONE."""
+    """SCR's opponents sensor as the SCR server computes it: sector k (of each car's angle from
+    our heading, CLOCKWISE, [-180 + 10 k, -170 + 10 k) degrees) reads the distance (m) between
+    the centres of its nearest car, if under OPPONENT_NONE, else OPPONENT_NONE."""
     out = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
     dx, dy = np.asarray(xs) - x, np.asarray(ys) - y
     dist = np.hypot(dx, dy)
@@ -692,19 +610,10 @@ def opponents_sensor(x, y, yaw, xs, ys):
     return out
 
 
-def car_corners(x, y, yaw):
-    """(..., 4, 2) corners, in order round the car, of the car rectangles centred at (x, y)."""
-    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    along = np.array([1.0, -1.0, -1.0, 1.0]) * (0.5 * CAR_LENGTH)
-    across = np.array([1.0, 1.0, -1.0, -1.0]) * (0.5 * CAR_WIDTH)
-    return np.stack((np.asarray(x)[..., None] + c * along - s * across,
-                     np.asarray(y)[..., None] + s * along + c * across), axis=-1)
-
-
-# ---- Opponents (§4.2): TORCS's starting grid, scripted drivers, contact between cars ------------
-# TORCS 1.3.7's starting grid (raceinit.cpp, initStartingGrid) with the defaults Aalborg uses:
-# 2 columns; place i (0 = pole) is 10 + 10 (i // 2) + 5 (i % 2) m behind the line; the columns
-# at 1/3 and 2/3 of the width, the pole's on the inside of the first turn.
+# ---- Opponents (§4.2): TORCS's starting grid, computer-driven cars, contact between cars ------
+# TORCS 1.3.7's grid (raceinit.cpp, initStartingGrid) with Aalborg's defaults: 2 columns; place i
+# (0 = pole) 10 + 10 (i // 2) + 5 (i % 2) m behind the line; the columns at 1/3 and 2/3 of the
+# width, the pole's on the inside of the first turn.
 GRID_COLUMNS, GRID_TO_START_M, GRID_ROW_M, GRID_STAGGER_M = 2, 10.0, 10.0, 5.0
 
 
@@ -719,9 +628,8 @@ def starting_grid(track, n_cars):
 
 
 class DriverSkill(NamedTuple):
-    """A scripted driver's skill: the share of the grip it corners and brakes with, its top
-    speed, its reaction time (Gipps's safe speed), its preferred lane (0 = rightmost)."""
-
+    """A computer driver's share of the grip in corners and braking, top speed, reaction time
+    (for Gipps's safe speed) and preferred lane (0 = rightmost)."""
     name: str
     grip: float
     brake: float
@@ -730,10 +638,10 @@ class DriverSkill(NamedTuple):
     lane: int
 
 
-# Lap times alone on Aalborg (benchmarks/opponents.py) from 83 to 112 s, set against TORCS's
+# Lap times alone on Aalborg (benchmarks/opponents.py) of 83 to 112 s, set against TORCS's own
 # robots with this car on real TORCS's Aalborg, 83-92 s (benchmarks/real_torcs.py): the pro and
 # semi-pro keep to the racing line as fast as bt and berniw; the three slower levels, off it,
-# are slower than our actors (train.PAPER_FIELD: the paper's car "easily" overtook its robots).
+# are slower than our actors.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 2),
     DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 2),
@@ -742,32 +650,31 @@ SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("novice", 0.42, 0.40, 150.0, 0.80, 3),
 )
 SKILL_NAMES = tuple(skill.name for skill in SKILLS)
-# The lanes a driver chooses between: the racing line (share 0) and lines part of the way
-# from it to the right (-) and left (+) edges; the outer ones LANE_EDGE_M from the edges (a car
-# is 1.94 m wide). The racing line is solved on points LINE_DS m apart, in LINE_ITERATIONS.
+# §4.2's field: its car "easily" overtook its 9 TORCS robots and led after one or two laps, so
+# they were slower than it; the three levels slower than our actors stand in for them.
+PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
+# A driver's lanes: the racing line (share 0) and lines part of the way from it to the right (-)
+# and left (+) edges.
 LANE_SHARES = (-1.0, -0.5, 0.0, 0.5, 1.0)
 N_LANES = len(LANE_SHARES)
-LANE_EDGE_M = 1.4            # a car's half width (0.97 m) and 0.43 m to spare
-# Along gentle bends many lines bend about as little, and the iterations, from the axis, stop
-# short of the exact minimum there: with 20000 the line moves by up to 3 m on Aalborg's long
-# right-hander, and the pro's lap by 0.05 s (82.75 s).
+LANE_EDGE_M = 1.4            # the outer lanes' distance from the edges: a half width + 0.43 m
+# The racing line is solved on points LINE_DS m apart in LINE_ITERATIONS: from the axis they stop
+# short of the minimum along gentle bends, where many lines bend alike (with 20000 the line moves
+# up to 3 m on Aalborg's long right-hander, the pro's lap by 0.05 s).
 LINE_DS, LINE_ITERATIONS = 2.0, 3000
 PROFILE_DS = 1.0             # m, resolution of the speed profiles
 PROFILE_AHEAD_M = 5.0        # m: a bin's corner speed is for the tightest curve this far on
 PURSUIT_M, PURSUIT_S = 5.0, 0.45    # pure pursuit of the lane's point this far (+ s x v) ahead
-# Traffic: cars within SIDE_M along the track are alongside (a lane change across them waits),
-# so is a faster car behind that would be there within MIRROR_S; cars within LOOK_M + LOOK_S x
-# speed ahead count in the choice of lane. A driver keeps FOLLOW_M bumper to bumper behind a
-# car, STOP_M behind a stopped one (room to pull out round it), passes CLEAR_M from cars' sides.
-# Each lane between a driver's and its preferred lane costs LANE_COST metres of free road
-# (lanes, not metres: they close up on the apex side of the racing line and spread on the
-# other); its own lane is worth STAY_M.
+# Other cars within SIDE_M along the track are alongside (no lane change across them), as is a
+# faster car behind that would be there within MIRROR_S; those within LOOK_M + LOOK_S x speed
+# ahead count in the choice of lane. A driver keeps FOLLOW_M bumper to bumper behind a car,
+# STOP_M behind a stopped one (room to pull out), passes CLEAR_M from cars' sides. A lane costs
+# LANE_COST m of free road per lane from the preferred one; its own lane is worth STAY_M.
 SIDE_M, MIRROR_S, LOOK_M, LOOK_S = CAR_LENGTH + 2.0, 2.0, 30.0, 2.0
 FOLLOW_M, STOP_M, CLEAR_M, LANE_COST, STAY_M = 3.0, 6.0, 0.8, 6.0, 3.0
 THROTTLE_GAIN = 0.7          # throttle per m/s below the target speed
-# Braking, a driver leaves its front tyres the lane's turn with a margin: the turn at most
-# TURN_MARGIN of YAW_LIMIT_RAD_S; it steers for at most MAX_TURN_SHARE of the yaw limit its
-# pedals leave (beyond it no steer is enough).
+# Braking, the front tyres keep the lane's turn within TURN_MARGIN of YAW_LIMIT_RAD_S; steering
+# asks at most MAX_TURN_SHARE of the yaw limit the pedals leave (beyond it no steer is enough).
 TURN_MARGIN, MAX_TURN_SHARE = 0.9, 0.95
 # Pulling out at CREEP_MS, full lock until turned ESCAPE_TURN; forced after STUCK_S s held up.
 # CORNER_AT_FULL_LOCK: the path (forward, sideways, m) of the near front corner as the car turns
@@ -780,50 +687,15 @@ CORNER_AT_FULL_LOCK = ((_R + _B) * np.sin(_Q) + _A * (np.cos(_Q) - 1.0),
                        (_R + _B) * (1.0 - np.cos(_Q)) + _A * np.sin(_Q))
 
 
-def room_behind(along, v_lead):
-    """Bumper-to-bumper road (m) to where a driver keeps behind a car ``along`` m ahead (CG to
-    CG) moving at v_lead: FOLLOW_M behind a moving car, STOP_M behind a stopped one."""
-    return along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
-
-
 def default_field(n):
     """Skill names of n opponents spread over all five levels, fastest first."""
     return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
 
 
-# §4.2's field: its car "easily" overtook its 9 TORCS robots and led after one or two laps, so
-# they were slower than it; the three levels slower than our actors stand in for them.
-PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
-
-
-@functools.lru_cache(maxsize=4)
-def racing_line(track):
-    """(s, offsets): the minimum-curvature line every LINE_DS m, within LANE_EDGE_M of the
-    edges: of the points P_i = c_i + d_i n_i (centre c, left normal n), the d that minimise the
-    squared second differences sum |P_i-1 - 2 P_i + P_i+1|^2 (about the curvature squared,
-    summed), by LINE_ITERATIONS of projected gradient with Nesterov's momentum (FISTA) from the
-    axis. Its step is 1 / 32: the second difference's largest eigenvalue is 4, so the gradient
-    changes at most 2 x 4^2 per metre moved."""
-    n = int(math.ceil(track.length / LINE_DS))
-    s = np.arange(n) * (track.length / n)
-    x, y, heading = track.point_at(s)
-    nx, ny = -np.sin(heading), np.cos(heading)
-    half = lane_half_span(track)
-
-    def bend(v):                                   # the second difference round the loop
-        return np.roll(v, 1) - 2.0 * v + np.roll(v, -1)
-
-    d = ahead = np.zeros(n)
-    momentum = 1.0
-    for _ in range(LINE_ITERATIONS):
-        gradient = 2.0 * (bend(bend(x + ahead * nx)) * nx + bend(bend(y + ahead * ny)) * ny)
-        d_next = np.clip(ahead - gradient / 32.0, -half, half)
-        momentum_next = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * momentum * momentum))
-        ahead = d_next + (momentum - 1.0) / momentum_next * (d_next - d)
-        d, momentum = d_next, momentum_next
-    for array in (s, d):
-        array.flags.writeable = False
-    return s, d
+def room_behind(along, v_lead):
+    """Bumper-to-bumper road (m) to where a driver keeps behind a car ``along`` m ahead (CG to
+    CG) moving at v_lead."""
+    return along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
 
 
 def lane_half_span(track):
@@ -832,17 +704,38 @@ def lane_half_span(track):
 
 
 @functools.lru_cache(maxsize=4)
+def racing_line(track):
+    """(s, offsets d): the points P_i = c_i + d_i n_i (every LINE_DS m, within LANE_EDGE_M of
+    the edges) minimising sum |P_i-1 - 2 P_i + P_i+1|^2 (about the curvature squared): projected
+    gradient with Nesterov's momentum (FISTA) from the axis, step 1 / 32 (the gradient changes
+    at most 2 x 4^2 per metre, 4 the second difference's largest eigenvalue)."""
+    n = int(math.ceil(track.length / LINE_DS))
+    s = np.arange(n) * (track.length / n)
+    x, y, heading = track.point_at(s)
+    nx, ny = -np.sin(heading), np.cos(heading)
+    half = lane_half_span(track)
+
+    def bend(v):                                   # the second difference round the loop
+        return np.roll(v, 1) - 2.0 * v + np.roll(v, -1)
+    d = ahead = np.zeros(n)
+    momentum = 1.0
+    for _ in range(LINE_ITERATIONS):
+        gradient = 2.0 * (bend(bend(x + ahead * nx)) * nx + bend(bend(y + ahead * ny)) * ny)
+        d_next = np.clip(ahead - gradient / 32.0, -half, half)
+        momentum_next = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * momentum * momentum))
+        ahead = d_next + (momentum - 1.0) / momentum_next * (d_next - d)
+        d, momentum = d_next, momentum_next
+    s.flags.writeable = d.flags.writeable = False              # cached: shared, read-only
+    return s, d
+
+
+@functools.lru_cache(maxsize=4)
 def speed_profiles(track):
-    """(lane offsets, lane curvatures, speeds (m/s) of every skill on every lane): offsets and
-    curvatures (lanes, bins), speeds (levels, lanes, bins), every PROFILE_DS m, once per track.
-    Lane k is LANE_SHARES[k] of the way from the racing line to an edge (-1 right, +1 left),
-    d = (1 - |share|) line + share half; its curvature is its polyline's turn per metre at the
-    racing line's points. A bin's speed is for the tightest curvature within PROFILE_AHEAD_M:
-    grip mu (g + D v^2) = v^2 |kappa| (D: downforce), at most full_lock_speed and the top
-    speed. A backward pass, twice round, lowers each bin to what braking can reach over the
-    lane's length to the next: brake mu (g + D v^2) of the grip the ellipse leaves beside the
-    cornering, and no more than turn_keeping_brake for the tightest curve (the drivers cap
-    their brake for the lane's curvature where they are)."""
+    """(lane offsets, lane curvatures (lanes, bins), speeds (m/s; levels, lanes, bins)) every
+    PROFILE_DS m. Lane k is LANE_SHARES[k] of the way from the racing line to an edge. A bin's
+    speed is for the tightest curve within PROFILE_AHEAD_M (grip mu (g + D v^2) = v^2 |kappa|, D
+    the downforce; at most full_lock_speed and the top speed), lowered to what braking reaches
+    by the next bin (a backward pass, twice round)."""
     half = lane_half_span(track)
     s_line, line = racing_line(track)
     share = np.array(LANE_SHARES)[:, None]
@@ -851,13 +744,12 @@ def speed_profiles(track):
     step = np.hypot(step_x, step_y)                            # lane length to the next point
     turn = _wrap(np.arctan2(step_y, step_x) - np.arctan2(np.roll(step_y, 1, axis=1),
                                                          np.roll(step_x, 1, axis=1)))
-    kappa_nodes = turn / (0.5 * (step + np.roll(step, 1, axis=1)))
+    kappa_nodes = turn / (0.5 * (step + np.roll(step, 1, axis=1)))   # the lane's turn per metre
     n = int(math.ceil(track.length / PROFILE_DS))
     s = np.arange(n) * PROFILE_DS
 
     def at_bins(values, where):                                # per lane, interpolated to s
         return np.array([np.interp(where, s_line, v, period=track.length) for v in values])
-
     lanes = (1.0 - np.abs(share)) * at_bins([line], s) + share * half
     curvature = at_bins(kappa_nodes, s)
     window = np.arange(0.0, PROFILE_AHEAD_M + PROFILE_DS, PROFILE_DS)
@@ -874,41 +766,36 @@ def speed_profiles(track):
     tightest, length = np.tile(tightest, (len(SKILLS), 1)), np.tile(length, (len(SKILLS), 1))
     for i in list(range(n - 1, -1, -1)) * 2:
         ahead = v2[:, (i + 1) % n]
-        # braking in a turn: what the ellipse leaves beside the cornering, and no harder than
-        # keeps the front tyres' turn (pedals up: the throttle shut)
+        # braking in a turn, pedals up: what the ellipse leaves beside the cornering, and no
+        # harder than keeps the front tyres' turn (turn_keeping_brake, as the drivers cap it)
         weight = G + DOWNFORCE_PER_MASS * ahead
         across = ahead * tightest[:, i] / (GRIP_ACROSS * weight)
         a = np.minimum(decel * weight * np.sqrt(np.maximum(1.0 - across ** 2, 0.0)),
                        BRAKE_DECEL * turn_keeping_brake(np.sqrt(ahead), tightest[:, i], 0.0))
         v2[:, i] = np.minimum(v2[:, i], ahead + 2.0 * length[:, i] * a)
     table = np.sqrt(v2).reshape(len(SKILLS), N_LANES, n)
-    for array in (lanes, curvature, table):
-        array.flags.writeable = False
+    lanes.flags.writeable = curvature.flags.writeable = table.flags.writeable = False
     return lanes, curvature, table
 
 
 class ScriptedDrivers:
-    """The computer-driven cars of compete mode (starting in the lanes nearest their grid
-    places ``s``, ``offsets``), decided all at once each control step:
+    """Compete mode's computer-driven cars (from the lanes nearest their grid places ``s``,
+    ``offsets``), all decided at once each control step:
 
-    1. Lane: of the N_LANES lanes (the racing line and lines between it and the edges), the
-       one with the most free road ahead (to where it would keep behind the nearest car not
-       pulling away, in the lane or, moving, on the way there), less LANE_COST a lane from its
-       preferred one, plus STAY_M for its own; not across a car alongside.
-    2. Speed: its skill's speed profile on that lane where it will be after the action, capped
-       by Gipps's safe speed behind each car in its path (reacting for T and braking at b it
-       stops within the gap plus the leader's stopping distance at the grip limit):
-       v = -b T + sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2).
-    3. Controls: throttle for the speed deficit, brake for the deceleration that reaches the
-       target speed within the action, but no harder than leaves the front tyres the lane's
-       turn with TURN_MARGIN; pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v ahead
-       (from the rear axle, curvature 2 y / l^2, no tighter than the ellipse leaves beside
-       the braking), steered through the front tyres' limit and the understeer (car_advance's
-       step 3 inverted).
+    1. Lane: the one with the most free road ahead (to where it would keep behind the nearest
+       car not pulling away, in the lane or, moving, on the way), less LANE_COST a lane from
+       its preferred one, plus STAY_M for its own; never across a car alongside.
+    2. Speed: its skill's profile on that lane where it will be after the action, capped by
+       Gipps's safe speed behind each car in its path (reacting for T and braking at b, it stops
+       within the gap plus the leader's stopping distance at the grip limit): v = -b T +
+       sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2).
+    3. Controls: throttle for the speed deficit, brake to reach the target within the action
+       (capped by turn_keeping_brake); pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v
+       ahead (curvature 2 y / l^2 from the rear axle, no tighter than the ellipse leaves beside
+       the braking), steered through car_advance's step 3 inverted.
     4. Stopped behind a stopped car with a lane clear of it, it pulls out at full lock at
-       CREEP_MS while its near front corner's path (CORNER_AT_FULL_LOCK) clears the other car
-       (Gipps's speed alone would keep it there), and after STUCK_S anyway, pushing past.
-    """
+       CREEP_MS once its near front corner's path (CORNER_AT_FULL_LOCK) clears that car, or
+       after STUCK_S anyway (Gipps's speed alone would keep it there)."""
 
     def __init__(self, track, skills, control_dt, s, offsets):
         self.track, self.control_dt, self.skills = track, control_dt, tuple(skills)
@@ -931,6 +818,9 @@ class ScriptedDrivers:
     def act(self, s, offset, heading, v_along, half_across, rear):
         """(steer, accel, brake) of cars 1, 2, ... (car 0 is ours) from arrays over all cars:
         s, offset, track heading, speed along and half extent across the track, rear poses."""
+        # D drivers (cars 1..), N cars: *_me are the drivers' own (D,), ahead (D, N) how far each
+        # car is ahead of each driver. The steps: 1. lane, in_path (_choose_lane); 2. v_safe,
+        # lead, v_target; 4. held, escape (v_target, steer); 3. accel, brake, kappa, steer.
         rows, length = np.arange(len(s) - 1), self.track.length
         s_me, d_me, v_me = s[1:], offset[1:], v_along[1:]
         ahead = (s - s_me[:, None] + 0.5 * length) % length - 0.5 * length        # (D, N)
@@ -998,8 +888,8 @@ class ScriptedDrivers:
         return np.clip(steer, -1.0, 1.0), accel, brake
 
     def _choose_lane(self, s, here, v_me, offset, v_along, ahead, look, reach):
-        """Each driver's lane (1. above), and in_path (drivers, lanes, cars): whether a car lies
-        in the path from the driver's offset to each lane (each lane where that car is)."""
+        """Each driver's lane (step 1), and in_path (drivers, lanes, cars): whether a car lies in
+        the path from the driver's offset to each lane (each lane where that car is)."""
         d_me = offset[1:]
         along, lanes, d_now = ahead[:, None, :], self._lanes_at(s), d_me[:, None, None]
         # its offset on reaching each car, heading for each lane: it moves over within about a
@@ -1030,23 +920,20 @@ class ScriptedDrivers:
         return self.lane, in_path
 
 
-# Contact. A car is a CAR_LENGTH x CAR_WIDTH rectangle centred on its CG; the broad phase uses
-# the circles about the CGs that hold them, the narrow phase the separating-axis test.
+# Contact: a car is a CAR_LENGTH x CAR_WIDTH rectangle on its CG; the broad phase uses circles
+# about the CGs, the narrow phase the separating-axis test.
 CG_RADIUS = math.hypot(0.5 * CAR_LENGTH, 0.5 * CAR_WIDTH)    # 2.46 m
 # A car's acceleration without contact is below the grip with downforce plus drag at 360 km/h
 A_MAX = GRIP_ALONG * (G + DOWNFORCE_PER_MASS * 100.0 ** 2) + DRAG_PER_MASS * 100.0 ** 2
 RESTITUTION = 0.1            # of the closing speed along the contact normal (nearly inelastic)
-# Damage points per N s of impulse, TORCS-like (its car-car rule is of this form): a 10 m/s
-# rear-end costs each car about 630 points.
-DAMAGE_PER_NS = 0.1
+DAMAGE_PER_NS = 0.1          # of impulse, as TORCS's car-car rule: a 10 m/s rear-end ~630 each
 CONTACT_SLOP_M = 1e-3        # cars pushed apart are left this far apart
 CONTACT_HOLD_M = 0.05        # a contact lasts while the cars stay closer than this
 
 
 def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
-    """Separating-axis test of car rectangles centred at (xa, ya) and (xb, yb): (depth, nx, ny),
-    the smallest overlap (m) of their projections on the cars' length and width directions,
-    and that axis as a unit normal from a to b; depth > 0 exactly when they overlap."""
+    """Separating-axis test of two cars' rectangles: (depth, nx, ny), their projections' least
+    overlap (m) on the cars' axes, that axis from a to b; depth > 0 exactly when they overlap."""
     ca, sa, cb, sb = math.cos(yawa), math.sin(yawa), math.cos(yawb), math.sin(yawb)
     tx, ty = xb - xa, yb - ya
     best = (math.inf, 0.0, 0.0)
@@ -1060,18 +947,17 @@ def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
 
 
 def pairs_in_reach(x, y, speed, duration, i, j):
-    """The pairs of cars among (i, j) (CGs at x, y) that may touch within ``duration`` s:
-    without contact each moves at most speed T + A_MAX T^2 / 2."""
+    """The pairs (i, j) of cars (CGs at x, y) that may touch within ``duration`` s: without
+    contact each moves at most speed T + A_MAX T^2 / 2."""
     reach = 2.0 * CG_RADIUS + (speed[i] + speed[j]) * duration + A_MAX * duration ** 2
     close = (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < reach ** 2
     return list(zip(i[close].tolist(), j[close].tolist()))
 
 
 def collide(cars, pairs, touching, damage):
-    """Contact among ``pairs`` after a substep: (pairs now in contact, any impulse given?).
-    Overlapping cars are pushed apart and, closing in, get an inelastic impulse (half each),
-    N s x DAMAGE_PER_NS of damage to both; in contact while overlapping, or (``touching``
-    already) until CONTACT_HOLD_M apart."""
+    """Contact among ``pairs`` after a substep: (pairs in contact, any impulse?). Overlapping
+    cars are pushed apart and, closing in, get an inelastic impulse (half each) and N s x
+    DAMAGE_PER_NS damage each; ``touching`` pairs stay in contact until CONTACT_HOLD_M apart."""
     now, hit = set(), False
     for sweep in range(4):           # a push may press a car into a third one
         pushed = False
@@ -1100,16 +986,9 @@ def collide(cars, pairs, touching, damage):
     return now, hit
 
 
-# ---- The environment (§3.3, §4.2) ---------------------------------------------------------------
+# ---- The environment: §4.2's train and compete modes, §3.3's sensors and eq. 10 -------------
 END_REASONS = ("off_track", "backwards", "no_progress", "max_laps", "max_steps")  # 3 terminate
 REWARD_WEIGHTS = ("alpha", "beta", "gamma", "kappa", "literal_sin")   # reward.reward_terms'
-# The observation's bounds, scaled: (reading, values, low, high); Table 1 and the reference.
-OBSERVATION = (("angle", 1, -1.0, 1.0),                     # [-pi, pi] / pi
-               ("track", N_RANGEFINDERS, -1 / RANGE_MAX, 1.0),  # (0, 200) m / 200; -1 off it
-               ("trackPos", 1, -np.inf, np.inf),
-               ("speedX, speedY, speedZ", 3, -np.inf, np.inf),
-               ("wheelSpinVel", 4, -np.inf, np.inf),        # not in Table 1: the reference's
-               ("rpm", 1, 0.0, 1.0))                        # not in Table 1: the reference's
 
 
 def _require(ok, name, wanted, value):
@@ -1118,16 +997,14 @@ def _require(ok, name, wanted, value):
 
 
 class TorcsEnv(gym.Env):
-    """TORCS-like racing on a TORCS track (paper §3.3, §4.2), as a gymnasium environment.
-
-    A car1-trb1 (``car_advance``) drives alone ("train" mode, as the paper trains) or among
-    scripted cars ("compete", as it evaluates) on ``track`` (None: Aalborg, a ``Track`` or a
-    TORCS file's path). An action lasts ``control_dt`` (0.2 s, the reference's TORCS build),
-    simulated in equal substeps of at most ``physics_dt`` (0.02 s).
+    """TORCS-like racing (paper §3.3, §4.2): a car1-trb1 (``car_advance``) alone ("train", as
+    the paper trains) or among computer-driven cars ("compete", as it evaluates) on ``track``
+    (None: Aalborg, a ``Track`` or a TORCS file's path). An action lasts ``control_dt`` (0.2 s,
+    the reference's TORCS build), simulated in equal substeps of at most ``physics_dt``.
 
     ## Action space
-    ``Box([-1, 0, 0], [1, 1, 1], float32)``, in the reference's order (the paper lists
-    acceleration, brake, steering):
+    ``Box([-1, 0, 0], [1, 1, 1], float32)``, the reference's order (the paper lists
+    acceleration, brake, steering); clipped, as the reference did; NaN, inf: an error.
 
     | index | action | range | meaning |
     |---|---|---|---|
@@ -1135,11 +1012,9 @@ class TorcsEnv(gym.Env):
     | 1 | accel | [0, 1] | throttle; the gears shift automatically by speed |
     | 2 | brake | [0, 1] | brake pedal; with the throttle both act, and a firm brake wins |
 
-    Out of range values are clipped (as the reference did); NaN, inf or not 3 numbers: error.
-
     ## Observation space
-    ``Box(29,) float32``: the 29 values of §3.2's text and the reference (Table 1 lists the
-    first 24; wheelSpinVel and rpm are the reference's), scaled as it did (OBSERVATION):
+    ``Box(29,) float32``, the 29 values of §3.2's text and the reference (Table 1 lists the
+    first 24), scaled as the reference did:
 
     | index | reading | raw unit | scaled |
     |---|---|---|---|
@@ -1150,49 +1025,37 @@ class TorcsEnv(gym.Env):
     | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
-    ``rangefinder_angles``: "reference" (default), "scr" (SCR's default fan, -90 to 90 by 10)
-    or any 19 angles in SCR's convention (degrees clockwise from the heading).
+    ``rangefinder_angles``: "reference", "scr" (-90 to 90 by 10) or 19 angles, SCR's way.
 
     ## Reward
-    Eq. 10 (reward.py; ``reward_kwargs``: alpha, beta, gamma, literal_sin, and kappa, a cost of
-    steering at speed, 0 by default) with Vx = speedX in m/s and the action's steer; its terms
-    in ``info["reward_terms"]``.
+    Eq. 10 (reward.py; ``reward_kwargs`` alpha, beta, gamma, literal_sin, and kappa, a cost of
+    steering at speed, 0 by default), Vx = speedX in m/s; terms in ``info["reward_terms"]``.
 
     ## Episode end
     terminated: ``off_track`` (|trackPos| > 1), ``backwards`` (cos(angle) < 0), ``no_progress``
     (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``).
     truncated: ``max_laps``, ``max_steps`` (60000, the paper's). ``info["end_reason"]`` says.
 
-    ## Starting state
-    Training: at rest on the start line's axis, along the track, in first gear, or with
-    ``reset(options={"start_s": m, "start_speed_kmh": v})`` m along it at v (a lap is then a
-    track length of progress from there). Compete mode: on TORCS's grid behind the line, or,
-    with ``start_s`` and ``start_speed_kmh``, behind a point start_s m along the track, every
-    car moving at v (a rolling start); options ``start_position`` and ``opponent_skills``
-    change the constructor's for this episode.
+    ## Start and info
+    At rest on the line's axis in first gear, or ``reset(options={"start_s": m,
+    "start_speed_kmh": v})`` m along at v (compete: the grid behind that point, all at v);
+    compete options ``start_position``, ``opponent_skills`` replace the constructor's. info:
+    SCR's raw readings (angle, track, trackPos, speedX/Y/Z km/h, wheelSpinVel, rpm, gear,
+    distRaced, distFromStart, lap, curLapTime, lastLapTime, racePos, damage; opponents, 36
+    sectors, m, as SCR sends it), lap_times, pose (CG x, y, yaw), reward_terms, grip_use.
 
-    ## Info
-    SCR's raw readings angle, track, trackPos, speedX/Y/Z (km/h), wheelSpinVel, rpm, gear,
-    distRaced, distFromStart, lap (completed), curLapTime, lastLapTime, racePos, opponents (36
-    sectors, m; 200 alone), damage; ``lap_times``, ``pose`` (CG x, y, yaw), ``reward_terms``,
-    ``grip_use`` (the step's largest tyre acceleration / grip limit), ``end_reason`` at the end.
-
-    ## Compete mode
-    Keywords (an error in training mode):
+    ## Compete mode (keywords are an error in train mode)
 
     | keyword | default | meaning |
     |---|---|---|
-    | opponent_skills | PAPER_FIELD: 3 amateur, 3 rookie, 3 novice | the scripted cars' levels (SKILL_NAMES), 1 to 39 (§4.2: 9, slower than its car) |
+    | opponent_skills | PAPER_FIELD: 3 amateur, 3 rookie, 3 novice | the computer-driven cars' levels (SKILL_NAMES), 1 to 39 (§4.2: 9, slower than its car) |
     | start_position | 5 | our grid place, 1 = pole (§4.2: 5th) |
     | grid_jitter_m | 0.2 | opponents' grid places jittered by up to this along and across |
 
-    ``reset(seed)`` shuffles the skills over the opponents' places on TORCS's grid (in
-    ``env.opponent_skills``, in the order of ``info["opponent_poses"]``). Race distance is
-    laps x length + distFromStart, negative until the line is first crossed (which starts lap
-    1); racePos is 1 + the number of opponents with more. Extra info: ``opponent_poses``
-    ((n, 3) CGs), ``race_distances`` ((n + 1,), ours first), ``collisions`` (ours, counted as
-    they begin). Opponents never end the episode; ``env.opponent_lap_times`` has their laps.
-    """
+    ``reset(seed)`` shuffles the skills over the grid (``env.opponent_skills``, in the order
+    of info's ``opponent_poses``). Race distance (info's ``race_distances``, ours first) is
+    negative until the line is first crossed (lap 1 starts); racePos counts who is further.
+    info's ``collisions`` counts ours; ``env.opponent_lap_times`` has the opponents' laps."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
 
@@ -1202,13 +1065,11 @@ class TorcsEnv(gym.Env):
                  render_mode=None, render_size=600, opponent_skills=None, start_position=None,
                  grid_jitter_m=None):
         _require(mode in ("train", "compete"), "mode", "'train' or 'compete'", mode)
-        race = dict(opponent_skills=opponent_skills, start_position=start_position,
-                    grid_jitter_m=grid_jitter_m)
-        given = [name for name, v in race.items() if v is not None]
+        given = [k for k, v in (("opponent_skills", opponent_skills), ("start_position",
+                 start_position), ("grid_jitter_m", grid_jitter_m)) if v is not None]
         if mode == "train" and given:
             raise ValueError(f"{', '.join(given)}: compete-mode options, but mode='train'")
-        if isinstance(track, (str, Path)):
-            track = Track.from_torcs_xml(track)
+        track = Track.from_torcs_xml(track) if isinstance(track, (str, Path)) else track
         _require(isinstance(track, (Track, type(None))), "track",
                  "None (Aalborg), a Track or a TORCS XML path", track)
         for name, v in (("control_dt", control_dt), ("physics_dt", physics_dt),
@@ -1237,9 +1098,10 @@ class TorcsEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
         self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
                                        np.array([1, 1, 1], np.float32), dtype=np.float32)
-        low = np.concatenate([[lo] * n for _, n, lo, _ in OBSERVATION]).astype(np.float32)
-        high = np.concatenate([[hi] * n for _, n, _, hi in OBSERVATION]).astype(np.float32)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        # the scaled bounds: angle, track (-1 off it), trackPos, speeds, wheelSpinVel, rpm
+        low = np.array([-1.0] + [-1 / RANGE_MAX] * N_RANGEFINDERS + [-np.inf] * 8 + [0.0])
+        high = np.array([1.0] * (1 + N_RANGEFINDERS) + [np.inf] * 8 + [1.0])
+        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
         self.n_opponents, self.opponent_skills = 0, ()
         if mode == "train":
             return
@@ -1402,8 +1264,20 @@ class TorcsEnv(gym.Env):
         self._for_drivers = (s, offset, heading, v_along, half_across, rear[:, :3])
         self._motion = (poses[:, 0], poses[:, 1], np.hypot(rear[:, 3], rear[:, 4]))
 
+    def _count_laps(self, ds):
+        """Every car's laps: line k is at race distance k x length; line 0 (from the grid)
+        starts lap 1, line k >= 1 completes lap k, timed where the step crossed it."""
+        line = self._next_line * self.track.length
+        for k in np.flatnonzero(self._race >= line).tolist():
+            t_cross = self._time - self.control_dt * (self._race[k] - line[k]) / ds[k]
+            if self._next_line[k] >= 1:
+                self._lap_times[k].append(float(t_cross - self._lap_start[k]))
+            self._lap_start[k] = t_cross
+            self._next_line[k] += 1
+
     def _observe(self, steer, brake, grip_use):
-        """SCR's readings of our car and the 29 values, from where _follow_cars left it."""
+        """(the 29 values, info): SCR's readings of our car where _follow_cars left it; reads
+        the state, sets none."""
         car, (x, y, yaw), poses = self._cars[0], self._poses[0], self._poses
         track_pos = self._offset[0] / (0.5 * self.track.width)
         angle = float(_wrap(self._heading[0] - yaw))
@@ -1437,17 +1311,6 @@ class TorcsEnv(gym.Env):
                                  0.0, wheel_spin, scr_rpm)
         return obs, info
 
-    def _count_laps(self, ds):
-        """Every car's laps: line k is at race distance k x length; line 0 (from the grid)
-        starts lap 1, line k >= 1 completes lap k, timed where the step crossed it."""
-        line = self._next_line * self.track.length
-        for k in np.flatnonzero(self._race >= line).tolist():
-            t_cross = self._time - self.control_dt * (self._race[k] - line[k]) / ds[k]
-            if self._next_line[k] >= 1:
-                self._lap_times[k].append(float(t_cross - self._lap_start[k]))
-            self._lap_start[k] = t_cross
-            self._next_line[k] += 1
-
     def _episode_end(self, info):
         window_ago = self._progress[(self._steps - self._window) % len(self._progress)]
         ends = {"off_track": abs(info["trackPos"]) > 1.0,
@@ -1463,9 +1326,7 @@ class TorcsEnv(gym.Env):
         return terminated, reason is not None and not terminated
 
 
-# ---- Renderer and registration ------------------------------------------------------------------
-
-
+# ---- Renderer (Figure 4's colours) and registration -------------------------------------------
 class TopDownRenderer:
     """Top-down RGB frames (PIL), north up: the track (a quad per piece), the cars (ours blue,
     the others orange, as in the paper's Figure 4) and our rays."""
@@ -1503,8 +1364,12 @@ class TopDownRenderer:
             for end in self._px(ends):
                 draw.line(self._px([x, y]) + [end], fill=self.RAY, width=1)
         grow = max(1.0, 10.0 / (CAR_LENGTH * self._scale))  # at least 10 px long, to be seen
+        along = np.array([1.0, -1.0, -1.0, 1.0]) * (0.5 * CAR_LENGTH)    # the corners, in turn
+        across = np.array([1.0, 1.0, -1.0, -1.0]) * (0.5 * CAR_WIDTH)
         for k in reversed(range(len(poses))):                # ours on top
-            draw.polygon(self._px(car_corners(0.0, 0.0, poses[k][2]) * grow + poses[k][:2]),
+            c, s = np.cos(poses[k][2]), np.sin(poses[k][2])
+            corners = np.stack((c * along - s * across, s * along + c * across), axis=-1)
+            draw.polygon(self._px(corners * grow + poses[k][:2]),
                          fill=self.CAR if k == 0 else self.OTHER_CAR)
         return np.asarray(img, dtype=np.uint8)
 

@@ -5,7 +5,7 @@ any actor's greedy laps in both.
     python benchmarks/real_torcs.py --torcs PREFIX            # TORCS's runs are cached
     python benchmarks/real_torcs.py --torcs PREFIX --fresh    # measure TORCS again
     python benchmarks/real_torcs.py [--report]                # ours against the cached TORCS
-    python benchmarks/real_torcs.py --torcs PREFIX --actors A.pt B.pt [--laps 2]
+    python benchmarks/real_torcs.py --torcs PREFIX --actors A.pt B.pt [--laps 2] [--repeats 10]
 
 PREFIX is a TORCS built by tools/build_torcs.sh (docs/real_torcs.md): the reference's build,
 vtorcs-RL-color from github.com/ugo-nama-kun/gym_torcs, whose scr_server listens on UDP 3101 and
@@ -31,7 +31,7 @@ the actors' results (actors.json); --report also writes results/real_torcs.md.
 | lock v, brake | full throttle to v on the start straight (or the fast step's approach), then the brake alone for LOCK_S: how much slower than they roll do the wheels turn, and do they lock (wheelSpinVel 0)? |
 | exit | LAP_SAFE_KMH into one of the tightest corners, then from its middle the throttle at EXIT_ACCEL and SimpleDriver's steer until EXIT_M past its end: does the rear step out? |
 | lap v | one lap at a constant target speed v |
-| actor | the committed actor (results/actor_aalborg.pt), 2 laps |
+| actor | the committed actor (results/actor_aalborg.pt), 2 laps; and ACTOR_REPEATS greedy races of it as --actors drives them, race k nudged by k NUDGE |
 
 Every program steers with SCR's SimpleDriver rule, (angle - trackPos / 2) / steer lock, and
 holds its target speed with pedals in proportion to the error. Robots (ROBOTS) race 3 laps
@@ -42,7 +42,8 @@ in ours against TORCS's.
 --actors: each actor's greedy race alone on Aalborg from the grid (TORCS's, 10 m behind the
 line; ours, from the line), stopped where a TorcsEnv episode would end (END_REASONS: off the
 track, backwards, no progress, its --laps, or STEPS_PER_LAP a lap), in TORCS and in ours:
-its lap times (SCR's lastLapTime), how and where it ended.
+its lap times (SCR's lastLapTime), how and where it ended; --repeats k: k races, race j with
+every steer nudged by j NUDGE (TORCS's race is deterministic, an actor's course in it chaotic).
 """
 import argparse
 import contextlib
@@ -270,13 +271,26 @@ class Torcs:
                    if not (self.prefix / path).exists()]
         if missing:
             raise SystemExit(
-                f"real_torcs.py: no usable TORCS at {self.prefix}: looked for "
-                f"{', '.join(missing)} and found none of them there. Build one with "
-                f"tools/build_torcs.sh GYM_TORCS_GIT_DIR {self.prefix} (docs/real_torcs.md).")
+                f"real_torcs.py: no usable TORCS at {self.prefix}: missing "
+                f"{', '.join(missing)}. Build one with tools/build_torcs.sh GYM_TORCS_GIT_DIR "
+                f"{self.prefix} (docs/real_torcs.md).")
         commit = self.prefix / "gym_torcs_commit"
         self.build = commit.read_text().strip() if commit.exists() else "unknown commit"
         (self.prefix / "home").mkdir(exist_ok=True)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+
+    @staticmethod
+    def _wait_for_client(proc, log_path, timeout_s=20.0):
+        """Until scr_server says it waits for its client (TORCS loads the track first)."""
+        deadline = time.monotonic() + timeout_s
+        while "Waiting for request" not in log_path.read_text(errors="replace"):
+            if proc.poll() is not None:
+                raise SystemExit(f"TORCS stopped before its scr_server car was ready: see "
+                                 f"{log_path}")
+            if time.monotonic() > deadline:
+                raise SystemExit(f"TORCS's scr_server did not wait for a client within "
+                                 f"{timeout_s:.0f} s: see {log_path}")
+            time.sleep(0.1)
 
     def write_race(self, module, idx, laps):
         """The quick race text mode runs: Aalborg, one car (a robot's module and driver index)."""
@@ -295,17 +309,8 @@ class Torcs:
                                     stderr=subprocess.STDOUT, start_new_session=True,
                                     env={**os.environ, "HOME": str(home)})
         try:
-            for _ in range(200 if module == "scr_server" else 0):
-                if "Waiting for request" in log_path.read_text(errors="replace"):
-                    break
-                if proc.poll() is not None:
-                    raise SystemExit(f"TORCS stopped before its scr_server car was ready: see "
-                                     f"{log_path}")
-                time.sleep(0.1)
-            else:
-                if module == "scr_server":
-                    raise SystemExit(f"TORCS's scr_server did not start within 20 s: see "
-                                     f"{log_path}")
+            if module == "scr_server":
+                self._wait_for_client(proc, log_path)
             yield proc, log_path
         finally:
             with contextlib.suppress(ProcessLookupError):
@@ -413,7 +418,7 @@ def greedy_laps(agent, where, laps, torcs=None, nudge=0.0):
 
     def act(g):
         steer, accel, brake = greedy(g)
-        return [steer + nudge, accel, brake]
+        return [max(-1.0, min(1.0, steer + nudge)), accel, brake]
     window = round(NO_PROGRESS_S / DT)
     samples, raced, laps_done, end = [], [], [], {}
 
@@ -1037,8 +1042,9 @@ def markdown(results, robots, torcs_build, greedy):
     add(f"2. *Brakes.* Below the lock the pedal slows our car as {BRAKE_DECEL:.0f} m/s^2 at "
         f"full pedal would, against the {BRAKE_TORQUE_DECEL:.0f} m/s^2 that TORCS's brake "
         "pressure, pads and discs compute; fitted to partial brakes from 60 and 100 km/h. "
-        "Measured above, brake 0.3-0.5 for 1 s from 90 and ~150 km/h: ours slows at "
-        f"{spread([o / t - 1 for t, o in zip(*decel)], '{:+.0%}')} of TORCS's deceleration.")
+        "Measured above, brake 0.3-0.5 for 1 s from 90 and ~150 km/h: ours' deceleration "
+        f"differs from TORCS's by {min(o / t - 1 for t, o in zip(*decel)):+.0%} to "
+        f"{max(o / t - 1 for t, o in zip(*decel)):+.0%}.")
     add(f"3. *Steering*, fitted to the step steers: the heading turns at u tan(delta) / (L (1 + "
         f"(1 + {POWER_UNDERSTEER} accel) (u / {UNDERSTEER_MS:.0f} m/s)^2)), a little "
         "understeer, more under power (the car's limited-slip differential); eased toward the "
@@ -1169,7 +1175,8 @@ def markdown(results, robots, torcs_build, greedy):
     if greedy["TORCS"] is not None:
         add(f"TORCS's race is deterministic (the same answers give the same race), but the "
             f"actor's course in it is chaotic: {ACTOR_REPEATS} greedy races, race k with every "
-            f"steer it answers nudged by k x {NUDGE:g} (the last of the 6 digits SCR writes), "
+            f"steer it answers nudged by k x {NUDGE:g} (about the last of the 6 significant "
+            f"digits SCR writes), "
             "each stopped where a `TorcsEnv` episode would end (off the track, backwards, no "
             f"progress, {ACTOR_LAPS} laps):")
         add("")
@@ -1178,9 +1185,14 @@ def markdown(results, robots, torcs_build, greedy):
         for who, races in greedy.items():
             done = [r for r in races if r["reason"] == "max_laps"]
             rest = [race_summary(r) for r in races if r["reason"] != "max_laps"]
-            add(f"| {who} | {len(done)} of {len(races)} | "
-                + ("; ".join(", ".join(f"{t:.2f}" for t in r["lap_times"]) for r in done)
-                   or "-") + f" | {'; '.join(rest) or '-'} |")
+            if len(done) > 2:                    # many: each lap's median and range
+                times = "median " + ", ".join(
+                    f"{statistics.median(lap):.2f} ({min(lap):.2f}-{max(lap):.2f})"
+                    for lap in zip(*(r["lap_times"] for r in done)))
+            else:
+                times = "; ".join(", ".join(f"{t:.2f}" for t in r["lap_times"]) for r in done)
+            add(f"| {who} | {len(done)} of {len(races)} | {times or '-'} | "
+                f"{'; '.join(rest) or '-'} |")
         add("")
     add("Any actor, in TORCS and ours, greedy from the grid until its laps or the end of an "
         "episode: `python benchmarks/real_torcs.py --torcs PREFIX --actors A.pt B.pt --laps 2 "
@@ -1213,11 +1225,10 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    if args.laps < 1 or args.repeats < 1:
+        parser.error(f"--laps and --repeats must be at least 1, got {args.laps}, {args.repeats}")
     torcs = Torcs(args.torcs, out) if args.torcs is not None else None
     if args.actors:
-        if args.laps < 1 or args.repeats < 1:
-            parser.error(f"--laps and --repeats must be at least 1, got {args.laps}, "
-                         f"{args.repeats}")
         if torcs is None:
             raise SystemExit("real_torcs.py --actors drives real TORCS: pass --torcs PREFIX (or "
                              "set TORCS_PREFIX), a TORCS built by tools/build_torcs.sh "

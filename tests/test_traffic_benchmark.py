@@ -1,4 +1,4 @@
-"""benchmarks/traffic.py's reading of races (README, "Beyond the paper: racing in traffic"):
+"""benchmarks/traffic_races.py's reading of races (README, "Beyond the paper: racing in traffic"):
 when our collisions came and where the car nearest ours was then, and how races ended.
 Hand-made recordings; no race is driven."""
 import json
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import traffic  # noqa: E402
+import traffic_races as traffic  # noqa: E402
 
 
 def recording(path, yaw, near, collisions, control_dt=0.2):

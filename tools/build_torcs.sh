@@ -86,10 +86,9 @@ make datainstall >>"$log" 2>&1 || fail "make datainstall failed"
 say "built in $((SECONDS - start)) s"
 
 # ---- 4. The race text mode runs, and a check that it starts ----------------------------------
-# `torcs -T` runs the Quick Race of PREFIX/share/games/torcs/config/raceman/quickrace.xml.
-# TORCS's start-up script copies a data file into ~/.torcs only when it is newer than the copy
-# there; an old date on ours keeps every edit of it (benchmarks/real_torcs.py writes its own)
-# in the one place text mode reads.
+# `torcs -T` runs the Quick Race of PREFIX/share/games/torcs/config/raceman/quickrace.xml,
+# read from there (not from the copy TORCS's start-up script keeps in ~/.torcs): Aalborg and
+# one scr_server car here; benchmarks/real_torcs.py rewrites it for each of its races.
 race=$prefix/share/games/torcs/config/raceman/quickrace.xml
 [ -d "$prefix/share/games/torcs/tracks/road/aalborg" ] || fail "Aalborg was not installed"
 [ -e "$prefix/lib/torcs/drivers/scr_server/scr_server.so" ] || fail "scr_server was not built"
@@ -132,7 +131,6 @@ cat >"$race" <<'XML'
   </section>
 </params>
 XML
-touch -d 2000-01-01 "$race"
 mkdir -p "$prefix/home"
 echo "$commit" >"$prefix/gym_torcs_commit"      # what was built (benchmarks/real_torcs.py says)
 

@@ -1,7 +1,7 @@
 """Beyond the paper: the traffic actor (python traffic.py) against the paper's actor, side by
 side on the same race grids.
 
-    python benchmarks/traffic.py [--actors results/actor_aalborg.pt results/actor_traffic.pt ...]
+    python benchmarks/traffic_races.py [--actors results/actor_aalborg.pt results/actor_traffic.pt ...]
                                  [--races 10] [--gif]
 
 Each actor races from 5th, 3 laps, on the grids seeded 1000.. (``--eval --seed 1000
@@ -164,7 +164,7 @@ def main(argv=None):
     text = markdown(rows)
     train.save(ROOT / "results" / "traffic.md",
                "# The paper's actor and the traffic actor on the same grids\n\n"
-               f"`python benchmarks/traffic.py --races {a.races}`\n\n" + text)
+               f"`python benchmarks/traffic_races.py --races {a.races}`\n\n" + text)
     figure([r for r in rows if r["actor"] in (label(a.actors[0]), label(a.actors[1]))],
            ROOT / "results" / "traffic.png")
     if a.gif:
