@@ -26,7 +26,6 @@ import torch.nn as nn
 REFERENCE_MU, REFERENCE_THETA, REFERENCE_SIGMA = (0.0, 0.5, -0.1), (0.6, 1.0, 1.0), (0.3, 0.1, 0.05)
 STOCHASTIC_BRAKE = (0.2, 1.0, 0.10)     # the author's variant: the brake's (mu, theta, sigma)
 
-
 # ------------------------------------------------------------- networks (Figure 2, §3.2) ----
 class Actor(nn.Module):
     """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> one z per action; steering (index
@@ -43,7 +42,6 @@ class Actor(nn.Module):
     def forward(self, obs):
         z = self.net(obs)
         return torch.cat((torch.tanh(z)[..., :1], torch.sigmoid(z)[..., 1:]), dim=-1)
-
 
 class Critic(nn.Module):
     """Q_w(s, a), Figure 2b: obs -> 300 ReLU -> 600 linear; action -> 600 linear; their sum
@@ -62,7 +60,6 @@ class Critic(nn.Module):
         # Pitfall: without the squeeze, (batch, 1) - (batch,) broadcasts delta to (batch, batch).
         return self.q_out(torch.relu(self.merged(merge))).squeeze(-1)
 
-
 # ------------------------------------------------------------------ replay buffer (§3.2) ----
 class Batch(NamedTuple):
     obs: np.ndarray
@@ -70,7 +67,6 @@ class Batch(NamedTuple):
     reward: np.ndarray
     next_obs: np.ndarray
     terminated: np.ndarray
-
 
 class ReplayBuffer:
     """A ring of the last `capacity` transitions (s, a, r, s', terminated), float32. It stores
@@ -102,7 +98,6 @@ class ReplayBuffer:
         return Batch(self.obs[i], self.action[i], self.reward[i], self.next_obs[i],
                      self.terminated[i])
 
-
 # -------------------------------------------------- exploration noise (the reference's) ----
 class ExplorationNoise:
     """The behaviour policy's noise, before epsilon. "reference": theta (mu - a) + sigma N(0, 1)
@@ -132,7 +127,6 @@ class ExplorationNoise:
         if self.cfg.stochastic_brake and self.rng.random() < self.cfg.brake_prob:
             mu[2], theta[2], sigma[2] = STOCHASTIC_BRAKE
         return theta * (mu - a) + sigma * z
-
 
 # ----------------------------------------------------------------- the agent, acting (§3.2) ----
 class DDPG:
@@ -299,7 +293,6 @@ class DDPG:
         except Exception as e:  # of another kind or for another agent
             raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
         return agent.restore(path, fmt, state)
-
 
 # ------------------------------------------------------------------ configuration (§4.1) ----
 @dataclass

@@ -21,7 +21,6 @@ Where this differs from the paper (README, deviation 6):
 """
 import numpy as np
 
-
 def reward_terms(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0, kappa=0.0,
                  literal_sin=False):
     """Each term, signed as it enters R_t: eq. 10's ``progress`` (Vx cos theta), ``transverse``
@@ -36,7 +35,6 @@ def reward_terms(vx, angle, track_pos, steer=0.0, alpha=1.0, beta=1.0, gamma=0.0
         "speed_offset": -beta * vx * np.abs(track_pos),
         "steering": -kappa * vx * np.abs(steer),
     }
-
 
 def total(terms):
     """R_t: eq. 10's four terms, then the cost of steering."""

@@ -241,7 +241,12 @@ def main(argv=None):
     envs = make_envs(cfg, track)
     if actor:
         agent = make_agent(cfg, envs)
-        train.checked(lambda p: agent.restore(p, DDPG.ACTOR_FILE), actor, "--eval")
+        file = train.checked(lambda p: DDPG.read_file(p, DDPG.ACTOR_FILE), actor, "--eval")
+        if file["obs_dim"] != agent.obs_dim:
+            raise SystemExit(f"--eval {actor}: an actor of {file['obs_dim']} observations; "
+                             f"traffic.py's read {agent.obs_dim} (race a paper actor with "
+                             f"train.py --eval)")
+        train.checked(lambda p: agent.restore(p, DDPG.ACTOR_FILE, file), actor, "--eval")
         run_dir = run_dir or train.RUNS / f"eval-{actor.stem}-s{cfg.seed}"
         return train.evaluate_actor(cfg, agent, envs, actor, run_dir, n_eval)
     if resume:

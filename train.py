@@ -33,7 +33,6 @@ from torcs_env import PAPER_FIELD, SKILL_NAMES, TorcsEnv, load_track
 
 RUNS = Path("runs")
 
-
 # -------- §4.1 Configuration ---------------------------------------------------------------------
 @dataclass
 class TrainConfig:
@@ -83,7 +82,6 @@ class TrainConfig:
             raise ValueError(f"--opponents: 1 to 39 names from {', '.join(SKILL_NAMES)}, not "
                              f"{','.join(self.opponents)!r}")
 
-
 EPISODE_COLUMNS = ["episode", "steps", "total_reward", "mean_step_reward", "mean_speed_kmh",
                    "distance_m", "var_dist_from_center_m2", "laps", "best_lap_s", "end_reason",
                    "env_steps", "wall_s", "epsilon", "critic_loss", "actor_loss", "q_mean",
@@ -94,7 +92,6 @@ BUDGETS = ("episodes", "min_steps", "total_steps", "max_episode_steps", "eval_ma
 # Reset seeds: training episode k's is episode_seed(seed, k), k = 1, 2, ...; the drives no
 # training episode shares have negative numbers.
 ALONE_EPISODE, RACE_EPISODE, SELECT_EPISODE = -1, -2, -3
-
 
 # -------- Files ----------------------------------------------------------------------------------
 def save(path, obj, columns=None):
@@ -114,7 +111,6 @@ def save(path, obj, columns=None):
     tmp.write_bytes(data.encode() if isinstance(data, str) else data)
     os.replace(tmp, path)
 
-
 def checked(load, path, flag_name):
     """load(path) (a checkpoint, an actor, a track); a missing or corrupt file ends the run with
     an error that names the flag and the file."""
@@ -122,7 +118,6 @@ def checked(load, path, flag_name):
         return load(path)
     except (OSError, ValueError) as e:
         raise SystemExit(f"{flag_name}: {e}" if str(path) in str(e) else f"{flag_name} {path}: {e}")
-
 
 # -------- §4.2 Aalborg, training and compete mode ------------------------------------------------
 def make_envs(cfg, track):
@@ -137,12 +132,10 @@ def make_envs(cfg, track):
             "alone": env("train", cfg.eval_max_steps, cfg.eval_laps),
             "race": env("compete", cfg.race_laps * cfg.eval_max_steps, cfg.race_laps)}
 
-
 def episode_seed(seed, episode):
     """An episode's reset seed, fixed by the run's seed so that a resumed run repeats exactly;
     the prime 1_000_003 keeps the seeds of neighbouring runs' episodes apart."""
     return (seed * 1_000_003 + episode) % 2**31
-
 
 def training_start(cfg, track, episode):
     """Training episode k's reset seed and options: a random point and speed (deviation 3), or
@@ -153,11 +146,9 @@ def training_start(cfg, track, episode):
         return seed, None
     return seed, {"start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
 
-
 # -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
 RECORDED = ("pose", "speedX", "trackPos", "distFromStart", "lap", "racePos",
             "opponent_poses", "race_distances", "collisions")     # the last 3 in compete mode
-
 
 def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=None):
     """One episode; with updates_per_step > 0 §4.2's training, exploring (the behaviour policy
@@ -195,7 +186,6 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
             metrics[k] = np.mean([m[k] for m in losses]) if losses else np.nan
     return metrics, rec
 
-
 # -------- Choosing the best actor, on drives of its own (deviation 11) ---------------------------
 def select_best(agent, env, cfg, run_dir, state):
     """A greedy lap in env from each of cfg.select_starts at rest; the best actor so far, by
@@ -223,7 +213,6 @@ def select_best(agent, env, cfg, run_dir, state):
              "time_s": d["steps"] * cfg.control_dt, "new_best": int(best)}
             for s, d in zip(starts, drives)]
 
-
 # -------- §4.2 The evaluation: alone, then the race from 5th -------------------------------------
 def held_passes(ahead, hold_steps):
     """(step, car) where ahead[:, car] turns True and stays so for hold_steps more steps (or to
@@ -234,7 +223,6 @@ def held_passes(ahead, hold_steps):
             if ahead[t:t + hold_steps + 1, car].all():
                 passes.append((t, int(car)))
     return passes
-
 
 def race_report(m, rec, cfg, skills):
     """Adds to a race's metrics m: positions, the overtakes that held, places gained (and the
@@ -250,7 +238,6 @@ def race_report(m, rec, cfg, skills):
              position_after_lap=after_lap, overtakes=len(passes), overtake_steps=passes,
              places_gained=int(pos[0] - pos[-1]),
              ahead_at_start=[k for k, dk in zip(skills, d[0, 1:]) if dk > d[0, 0]])
-
 
 def evaluate(cfg, agent, envs, run_dir, label, race=True):
     """Greedy from the line at rest: alone for eval_laps (envs["alone"]), then the race from
@@ -280,11 +267,9 @@ def evaluate(cfg, agent, envs, run_dir, label, race=True):
     print(text, end="")
     return summary
 
-
 # -------- §4.2 The training loop: progress, Ctrl-C, resume ---------------------------------------
 def run_done(cfg, episode, env_steps):
     return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
-
 
 def time_left(cfg, rows, recent=10):
     """(s left, steps/s): the episodes left at the recent ones' mean length, at least what the
@@ -297,7 +282,6 @@ def time_left(cfg, rows, recent=10):
     sps = (s1 - s0) / max(w1 - w0, 1e-9)
     return min(steps_left, cfg.total_steps - s1) / sps, sps
 
-
 def progress_line(cfg, rows):
     r, (left, sps) = rows[-1], time_left(cfg, rows)
     hms = [time.strftime("%H:%M:%S", time.gmtime(t)) for t in (r["wall_s"], left)]
@@ -306,7 +290,6 @@ def progress_line(cfg, rows):
             f"{r['distance_m']:5.0f} m | {r['mean_speed_kmh']:5.1f} km/h | laps {r['laps']} | "
             f"eps {r['epsilon']:.2f} | {r['end_reason']:<11} | {sps:4.0f} steps/s | "
             f"{hms[0]} elapsed, ~{hms[1]} left")
-
 
 def train(cfg, run_dir, agent, envs, start=training_start, resume=False, command="train.py"):
     """§4.2's training of agent in envs["train"], episode k started by start(cfg, track, k),
@@ -367,7 +350,6 @@ def train(cfg, run_dir, agent, envs, start=training_start, resume=False, command
     except KeyboardInterrupt:       # the training is saved: only the evaluation is lost
         raise SystemExit(f"stopped; python {command} --resume {run_dir} evaluates again")
 
-
 # -------- Command line ---------------------------------------------------------------------------
 def parse_args(argv, config=TrainConfig, description=__doc__):
     """The flags given, as a dict: a flag not given is absent (--resume and --episodes tell).
@@ -417,7 +399,6 @@ def parse_args(argv, config=TrainConfig, description=__doc__):
         p.error(str(e))
     return a
 
-
 def load_config(resume, given, config=TrainConfig):
     """The run's config: resume's config.json with the budgets given, or the flags given."""
     needs = ("config.json", "trainer_state.json", "checkpoint.pt", "episodes.csv", "evals.csv")
@@ -429,7 +410,6 @@ def load_config(resume, given, config=TrainConfig):
     except (TypeError, ValueError) as e:
         raise SystemExit(f"--resume {resume}: config.json is not a {config.__name__} ({e})")
 
-
 def new_run_dir(cfg, run_dir):
     run_dir = run_dir or RUNS / f"{Path(cfg.track).stem}-s{cfg.seed}-{time.strftime('%m%d-%H%M%S')}"
     if (run_dir / "episodes.csv").exists():
@@ -438,7 +418,6 @@ def new_run_dir(cfg, run_dir):
     run_dir.mkdir(parents=True, exist_ok=True)
     save(run_dir / "config.json", dataclasses.asdict(cfg))
     return run_dir
-
 
 def evaluate_actor(cfg, agent, envs, actor, run_dir, n_eval):
     """--eval: the actor file's drives, on grids cfg.seed .. + n_eval - 1, each in a sub-folder
@@ -449,7 +428,6 @@ def evaluate_actor(cfg, agent, envs, actor, run_dir, n_eval):
         out.mkdir(parents=True, exist_ok=True)
         save(out / "config.json", dataclasses.asdict(c))
         evaluate(c, agent, envs, out, str(actor), cfg.mode == "compete")
-
 
 def main(argv=None):
     a = parse_args(sys.argv[1:] if argv is None else argv)
@@ -475,7 +453,6 @@ def main(argv=None):
     agent = DDPG(obs_dim, envs["train"].action_space, seed=cfg.seed, device=cfg.device,
                  **cfg.ddpg)
     return train(cfg, new_run_dir(cfg, run_dir), agent, envs)
-
 
 if __name__ == "__main__":
     main()

@@ -182,3 +182,18 @@ def test_the_committed_traffic_actor_loads_into_the_layer_and_drives():
     agent.restore(ROOT / "results" / "actor_traffic.pt", DDPG.ACTOR_FILE)
     m, rec = train.run_episode(envs["race"], agent, seed=0, max_steps=30)
     assert m["steps"] == 30 and rec["speedX"][-1] > 20.0
+
+
+def test_python_traffic_py_trains_from_the_paper_actor_and_evaluates(tmp_path):
+    paper = DDPG(29, TorcsEnv().action_space, seed=1)
+    paper.save_actor(tmp_path / "paper.pt")
+    run = tmp_path / "run"
+    traffic.main(["--episodes", "2", "--total-steps", "40", "--eval-every", "1",
+                  "--eval-max-steps", "15", "--race-laps", "1", "--critic-warmup", "10",
+                  "--init-actor", str(tmp_path / "paper.pt"), "--run-dir", str(run)])
+    summary = (run / "summary.json").read_text()
+    assert '"race"' in summary and (run / "actor_best.pt").is_file()
+    cfg = train.load_config(run, {}, traffic.TrafficConfig)
+    assert cfg.mode == "compete" and cfg.critic_warmup == 10 and cfg.ddpg["noise"] == "gaussian"
+    with pytest.raises(SystemExit, match="29 observations"):
+        traffic.main(["--eval", str(tmp_path / "paper.pt"), "--run-dir", str(tmp_path / "e")])

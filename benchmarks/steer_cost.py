@@ -1,0 +1,86 @@
+"""The default reward: eq. 10 alone (kappa 0) against eq. 10 with the steering cost -kappa Vx
+|steer| (kappa 0.2), over the same seeds, in our simulator and in real TORCS.
+
+    python benchmarks/steer_cost.py --runs results/seed0 results/seed1 ... [--torcs PREFIX]
+
+Each run folder is a default `python train.py --seed K --steer-cost KAPPA` (its config.json
+says which). Per run: its length, its first training episode that lapped, its best actor's
+final evaluation (2 greedy laps alone from the line, then the race from 5th), and, with
+--torcs, that actor's greedy race alone in real TORCS (benchmarks/real_torcs.py --actors:
+2 laps from the grid, stopped where a TorcsEnv episode would end; its results cached in
+runs/real_torcs/actors.json, which a run without --torcs reads). Writes
+results/steer_cost.md.
+"""
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import real_torcs  # noqa: E402
+from train_seeds import markdown  # noqa: E402
+
+REPORT = ROOT / "results" / "steer_cost.md"
+
+
+def ended(m):
+    """How a drive ended: "2 laps" or "off_track at 223 m"."""
+    if m["end_reason"] == "max_laps":
+        return f"{m['laps']} laps"
+    return f"{m['end_reason']} at {m['distance_m']:.0f} m"
+
+
+def sim_row(run):
+    cfg = json.loads((run / "config.json").read_text())
+    s = json.loads((run / "summary.json").read_text())
+    rows = list(csv.DictReader((run / "episodes.csv").open()))
+    first = next((r["episode"] for r in rows if int(r["laps"]) > 0), "-")
+    alone, race = s["alone"], s["race"]
+    return {"kappa": cfg["steer_cost"], "seed": cfg["seed"], "steps": rows[-1]["env_steps"],
+            "episodes": len(rows), "first lapping episode": first,
+            "episodes ended backwards": sum(r["end_reason"] == "backwards" for r in rows),
+            "greedy laps alone (s)": ", ".join(f"{t:.1f}" for t in alone["lap_times_s"]) or "-",
+            "alone ended": ended(alone),
+            "race: final P, ended": f"P{race['final_position']}, {ended(race)}"}
+
+
+def torcs_results(out):
+    """{actor file: its real-TORCS race} from real_torcs.py's cache."""
+    path = out / "actors.json"
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    return {row["actor"]: row["TORCS"][0] for row in saved.values() if row["laps"] == 2}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=Path, nargs="+", required=True, help="train.py run folders")
+    p.add_argument("--torcs", type=Path, help="PREFIX of a TORCS built by tools/build_torcs.sh")
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "real_torcs")
+    a = p.parse_args(argv)
+    if missing := [str(r) for r in a.runs if not (r / "summary.json").is_file()]:
+        p.error(f"--runs: not finished train.py runs (no summary.json): {', '.join(missing)}")
+    actors = [r / "actor_best.pt" for r in a.runs]
+    if a.torcs:
+        a.out.mkdir(parents=True, exist_ok=True)
+        torcs = real_torcs.Torcs(a.torcs, a.out)
+        todo = [x for x in actors if str(x) not in torcs_results(a.out)]
+        if todo:
+            real_torcs.evaluate_actors(todo, 2, torcs, a.out)
+    in_torcs = torcs_results(a.out)
+    rows = []
+    for run, actor in sorted(zip(a.runs, actors), key=lambda x: sim_row(x[0])["kappa"]):
+        race = in_torcs.get(str(actor))
+        rows.append({**sim_row(run), "real TORCS alone (2 laps)":
+                     real_torcs.race_summary(race) if race else "not measured"})
+    text = ("# The default reward: kappa 0 against 0.2\n\n`python benchmarks/steer_cost.py "
+            f"--runs {' '.join(str(r) for r in a.runs)}" + " --torcs PREFIX" * bool(a.torcs)
+            + "`\n\n" + markdown(rows))
+    REPORT.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
