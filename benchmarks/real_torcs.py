@@ -95,6 +95,7 @@ RACE_XML = """<?xml version="1.0" encoding="UTF-8"?>
     </section></section>
 </params>
 """
+BUILT_RACE = ("scr_server", 0, 2)     # the race tools/build_torcs.sh leaves in PREFIX
 TORCS_PORT = 3101
 DT = 0.2                       # s per message: the reference's build, and ours
 TRACK = Track.aalborg()
@@ -316,6 +317,7 @@ class Torcs:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+            self.write_race(*BUILT_RACE)             # PREFIX left as it was built
 
 
 def serve_until_closed(server, summaries):
@@ -1274,7 +1276,6 @@ def main(argv=None):
             if module not in robots:
                 robots[module] = robot_laps(torcs, module, idx)
                 save()
-        torcs.write_race("scr_server", 0, 2)     # back to tools/build_torcs.sh's race
     results["ours"] = measure("ours", {}, actor)
     report(results, robots)
     print(f"\nthe committed actor's greedy races of {ACTOR_LAPS} laps, race k with its steer "

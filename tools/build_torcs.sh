@@ -5,14 +5,15 @@
 #
 #   tools/build_torcs.sh GYM_TORCS PREFIX
 #
-# GYM_TORCS: a gym_torcs git directory (a bare one, as the search tool's `fetch` gives, whose
+# GYM_TORCS: a gym_torcs git directory (a bare one, such as a mirror, whose stored
 #            snapshot may lack a few large 3D models) or a checkout holding vtorcs-RL-color/.
 # PREFIX:    where TORCS is installed (bin/torcs, lib/torcs, share/games/torcs); its home/ is
 #            TORCS's $HOME when run (its ~/.torcs with results and logs).
 #
 # Installs the Debian packages TORCS needs when some are missing (apt-get, as root), builds
-# (about 5 minutes on 2 cores; run it under `nice` beside other work), installs, writes a
-# race (Aalborg, one scr_server car, 2 laps) and checks that `torcs -T` waits for a client.
+# (3 to 8 minutes on 2 cores, as busy as they are; run it under `nice` beside other work),
+# installs, writes a race (Aalborg, one scr_server car, 2 laps) and checks that `torcs -T`
+# waits for a client.
 # Environment: JOBS (default 1: the build's header export is not parallel-safe), KEEP_BUILD=1
 # keeps the build folder, BUILD_LOG (default PREFIX/build.log).
 set -euo pipefail
@@ -26,7 +27,11 @@ here=$(cd "$(dirname "$0")" && pwd)
 log=${BUILD_LOG:-$prefix/build.log}
 : >"$log"
 say() { echo "build_torcs: $*"; }
-fail() { echo "build_torcs: $*" >&2; echo "build_torcs: the build's output is in $log" >&2; exit 1; }
+fail() {
+  echo "build_torcs: $*" >&2
+  echo "build_torcs: the build's output is in $log" >&2
+  exit 1
+}
 
 # ---- 1. Debian packages: what vtorcs-RL-color's configure.in checks for ----------------------
 # compilers; OpenGL, GLU and freeglut (linked even in text mode); X11 and its extensions; PLIB
@@ -48,11 +53,13 @@ fi
 
 # ---- 2. The source: vtorcs-RL-color, from a checkout or written out of a git directory --------
 work=$(mktemp -d "${TMPDIR:-/tmp}/build_torcs.XXXXXX")
-cleanup() { if [ "${KEEP_BUILD:-0}" = 1 ]; then say "build folder kept: $work"; else rm -rf "$work"; fi; }
+cleanup() {
+  if [ "${KEEP_BUILD:-0}" = 1 ]; then say "build folder kept: $work"; else rm -rf "$work"; fi
+}
 trap cleanup EXIT
 tree=$work/vtorcs-RL-color
 if [ -d "$src/vtorcs-RL-color" ]; then
-  commit="gym_torcs checkout $(git -C "$src" rev-parse --short HEAD 2>/dev/null || echo "(not git)")"
+  commit="checkout $(git -C "$src" rev-parse --short HEAD 2>/dev/null || echo "(not git)")"
   cp -a "$src/vtorcs-RL-color" "$tree"
 elif git --git-dir "$src" rev-parse --verify -q HEAD >/dev/null; then
   commit="commit $(git --git-dir "$src" rev-parse --short HEAD)"
@@ -139,10 +146,14 @@ echo "$commit" >"$prefix/gym_torcs_commit"      # what was built (benchmarks/rea
 check_log=$prefix/home/build-check.log
 set -m
 # stdbuf: TORCS's output line by line (a file gets it in blocks, "Waiting" among the last)
-(cd "$prefix/home" && HOME=$prefix/home exec stdbuf -oL "$prefix/bin/torcs" -T >"$check_log" 2>&1) &
+(cd "$prefix/home" && HOME=$prefix/home exec stdbuf -oL "$prefix/bin/torcs" -T \
+   >"$check_log" 2>&1) &
 torcs_pid=$!
 set +m
-stop_torcs() { kill -KILL -- "-$torcs_pid" 2>/dev/null || true; wait "$torcs_pid" 2>/dev/null || true; }
+stop_torcs() {
+  kill -KILL -- "-$torcs_pid" 2>/dev/null || true
+  wait "$torcs_pid" 2>/dev/null || true
+}
 trap 'stop_torcs; cleanup' EXIT
 ready=0
 for _ in $(seq 300); do
