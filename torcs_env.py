@@ -2,13 +2,12 @@
 
 - Track: the geometry TORCS builds from a track file's segments; §4.2's Aalborg is embedded.
 - Car: TORCS's car1-trb1, an understeering kinematic bicycle whose tyres cannot pass a friction
-  ellipse, so that a car driven too fast drifts (§4.2); calibrated against real TORCS
-  (benchmarks/real_torcs.py).
+  ellipse (a car driven too fast drifts, §4.2); calibrated on real TORCS (benchmarks/real_torcs.py).
 - Sensors (§3.3, Table 1): SCR's readings and the reference implementation's 29 values, in
   SCR's conventions (rangefinder angles clockwise; trackPos and steering +1 to the left).
 - Opponents (§4.2's "9 other competitors"): TORCS's grid, computer-driven cars, contact.
 - TorcsEnv (gymnasium): train mode alone, compete mode among the opponents (start_position 5:
-  §4.2 sets ours 5th), eq. 10's reward (reward.py), a top-down renderer; TorcsAalborg-v0.
+  §4.2 sets ours 5th), eq. 10's reward (reward.py); registered as TorcsAalborg-v0.
 """
 import bisect
 import functools
@@ -23,7 +22,6 @@ import numpy as np
 from gymnasium import spaces
 
 import reward as eq10
-
 
 # ---- Track: TORCS's segment table, the centreline and edges it builds, queries on them -------
 class Segment(NamedTuple):
@@ -49,7 +47,6 @@ class Segment(NamedTuple):
         if self.steps > 1:
             step *= self.arc / float(np.sum(step / radii))
         return [(step, side / r) for r in radii.tolist()]
-
 
 # TORCS 1.3.7 Aalborg: "Main Track" / "Track Segments" of tracks/road/aalborg/aalborg.xml in
 # Debian's torcs-data 1.3.7 (Free Art licence), in file order: straights (name, lg m), arcs
@@ -79,38 +76,35 @@ TORCS_DEFAULT_WIDTH_M = 15.0          # track4.cpp's width when "Main Track" giv
 SEGMENT_LISTS = {3: "segments", 4: "Track Segments"}   # Header "version" -> "Main Track"'s list
 MAX_CHORD_DEG, MAX_CHORD_M = 2.0, 2.0  # arcs are drawn as chords this fine, vertices on the arc
 MAX_CLOSURE_FRACTION, MAX_CLOSURE_DEG = 0.01, 2.0  # a loop missing its start by more is none
-# The DOCTYPE's external entities (&default-surfaces; ...) name files not here: the DOCTYPE and
-# the references are cut, so that reading a track opens no other file.
+# The DOCTYPE (its entities name absent files) and entity references are cut: no other file opens
 _DOCTYPE = re.compile(rb"<!DOCTYPE(?:[^\[>]|\[.*?\])*>", re.S)
 _ENTITY_REF = re.compile(rb"&(?!(?:amp|lt|gt|quot|apos|#\d+|#x[0-9a-fA-F]+);)[A-Za-z_:][\w.:-]*;")
 
+def _check(ok, message):
+    if not ok:
+        raise ValueError(message)
 
 def _child(section, tag, name):
     return next((el for el in section.findall(tag) if el.get("name") == name), None)
-
 
 def _attstr(section, name, default=None):
     el = _child(section, "attstr", name)
     return default if el is None else el.get("val")
 
-
 def _attnum(section, name, where, default=None):
     """<attnum name=...> of ``section`` in SI units (required if no default)."""
     el = _child(section, "attnum", name)
     if el is None:
-        if default is None:
-            raise ValueError(f"{where}: missing numeric attribute '{name}'")
+        _check(default is not None, f"{where}: missing numeric attribute '{name}'")
         return default
     raw, unit = el.get("val"), el.get("unit")
     try:
         value = float(raw)
     except (TypeError, ValueError):
         raise ValueError(f"{where}: attribute '{name}' has non-numeric value {raw!r}") from None
-    if not math.isfinite(value) or unit not in (None, *TORCS_UNITS):
-        raise ValueError(f"{where}: attribute '{name}' is not finite or has an unknown unit "
-                         f"({raw!r}, unit {unit!r})")
+    _check(math.isfinite(value) and unit in (None, *TORCS_UNITS), f"{where}: attribute "
+           f"'{name}' is not finite or has an unknown unit ({raw!r}, unit {unit!r})")
     return value * TORCS_UNITS.get(unit, 1.0)
-
 
 def _segment(el, step_length, where):
     """A Segment from its <section>, or None without a type (TORCS skips those)."""
@@ -119,16 +113,14 @@ def _segment(el, step_length, where):
         return None
     if kind == "str":
         lg = _attnum(el, "lg", where)
-        if lg <= 0:
-            raise ValueError(f"{where}: straight length lg must be > 0, got {lg}")
+        _check(lg > 0, f"{where}: straight length lg must be > 0, got {lg}")
         return Segment(el.get("name"), kind, lg=lg)
-    if kind not in ("lft", "rgt"):
-        raise ValueError(f"{where}: unknown segment type {kind!r} (expected str, lft or rgt)")
+    _check(kind in ("lft", "rgt"), f"{where}: unknown segment type {kind!r} (expected str, lft "
+           "or rgt)")
     radius = _attnum(el, "radius", where)
     end_radius, arc = _attnum(el, "end radius", where, default=radius), _attnum(el, "arc", where)
-    if min(radius, end_radius, arc) <= 0:
-        raise ValueError(f"{where}: radius, end radius and arc must be > 0, "
-                         f"got {radius}, {end_radius}, {arc}")
+    _check(min(radius, end_radius, arc) > 0, f"{where}: radius, end radius and arc must be > 0, "
+           f"got {radius}, {end_radius}, {arc}")
     steps = 1
     if radius != end_radius and _attstr(el, "profil", "spline") == "spline":
         # track4.cpp: "profil steps", else one per "profil steps length" (segment's, else main's)
@@ -139,7 +131,6 @@ def _segment(el, step_length, where):
     return Segment(el.get("name"), kind, radius=radius, end_radius=end_radius, arc=arc,
                    steps=max(steps, 1))
 
-
 def read_torcs_track(path):
     """(segments, width, name) of a TORCS track file's main track (format 3 or 4)."""
     path = Path(path)
@@ -149,14 +140,12 @@ def read_torcs_track(path):
         raise ValueError(f"{path}: not a well-formed TORCS XML file ({e})") from None
     header = _child(root, "section", "Header")
     version = 4 if header is None else int(_attnum(header, "version", f"{path}: Header", 4.0))
-    if version not in SEGMENT_LISTS:
-        raise ValueError(f"{path}: track format version {version} is not supported (3 or 4)")
+    _check(version in SEGMENT_LISTS, f"{path}: track format version {version} is not supported "
+           "(3 or 4)")
     main = _child(root, "section", "Main Track")
-    if main is None:
-        raise ValueError(f"{path}: no 'Main Track' section")
+    _check(main is not None, f"{path}: no 'Main Track' section")
     seg_list = _child(main, "section", SEGMENT_LISTS[version])
-    if seg_list is None:
-        raise ValueError(f"{path}: 'Main Track' has no '{SEGMENT_LISTS[version]}' section")
+    _check(seg_list is not None, f"{path}: 'Main Track' has no '{SEGMENT_LISTS[version]}' section")
     where = f"{path}: 'Main Track'"
     step_length = _attnum(main, "profil steps length", where, default=0.0)
     segments = [_segment(el, step_length, f"{path}: segment {el.get('name')!r}")
@@ -165,10 +154,8 @@ def read_torcs_track(path):
     width = _attnum(main, "width", where, default=TORCS_DEFAULT_WIDTH_M)
     return [seg for seg in segments if seg is not None], width, name
 
-
 def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi          # radians, to [-pi, pi)
-
 
 class Track:
     """A closed, flat TORCS track of constant width. Metres; the line is at arc length s = 0,
@@ -184,8 +171,8 @@ class Track:
     def __init__(self, segments, width, name="track", source=None):
         where = source or name
         self.name, self.width, self.segments = name, float(width), tuple(segments)
-        if not self.segments or not self.width > 0:
-            raise ValueError(f"{where}: no segments, or width {width} is not > 0")
+        _check(self.segments and self.width > 0,
+               f"{where}: no segments, or width {width} is not > 0")
         lengths, kappas = [], []              # chords of the constant-radius pieces
         for length, kappa in (p for seg in self.segments for p in seg.pieces()):
             n = 1 if kappa == 0 else max(1, math.ceil(abs(kappa) * length / math.radians(
@@ -201,11 +188,10 @@ class Track:
         s = np.concatenate(([0.0], np.cumsum(ds)))
         self.length, self.closure_gap_m = float(s[-1]), float(np.hypot(*xy[-1]))
         turn_error = heading[-1] - 2.0 * math.pi * round(heading[-1] / (2.0 * math.pi))
-        if (self.closure_gap_m > MAX_CLOSURE_FRACTION * self.length
-                or abs(turn_error) > math.radians(MAX_CLOSURE_DEG)):
-            raise ValueError(f"{where}: the loop does not close: it misses its start by "
-                             f"{self.closure_gap_m:.2f} m and {math.degrees(turn_error):.2f} deg "
-                             f"(limits: {MAX_CLOSURE_FRACTION:.0%} of length, {MAX_CLOSURE_DEG})")
+        _check(not (self.closure_gap_m > MAX_CLOSURE_FRACTION * self.length or abs(turn_error)
+               > math.radians(MAX_CLOSURE_DEG)), f"{where}: the loop does not close: it misses its "
+               f"start by {self.closure_gap_m:.2f} m and {math.degrees(turn_error):.2f} deg "
+               f"(limits: {MAX_CLOSURE_FRACTION:.0%} of length, {MAX_CLOSURE_DEG})")
         xy -= (s / self.length)[:, None] * xy[-1]
         heading -= s / self.length * turn_error
         normal = np.column_stack((-np.sin(heading), np.cos(heading)))
@@ -311,12 +297,9 @@ class Track:
         """(x, y, heading) at arc length s (modulo length), offset (m, + left); broadcast."""
         i, t = self._piece_at(s)
         cx, cy, dcx, dcy, nx, ny, dnx, dny = self._pieces[:, i]
-        x = cx + t * dcx + offset * (nx + t * dnx)
-        y = cy + t * dcy + offset * (ny + t * dny)
+        x, y = cx + t * dcx + offset * (nx + t * dnx), cy + t * dcy + offset * (ny + t * dny)
         heading = _wrap(self._h0[i] + t * self._dh[i]) + 0.0 * x       # shaped as x
-        if np.ndim(x) == 0:
-            return float(x), float(y), float(heading)
-        return x, y, heading
+        return (float(x), float(y), float(heading)) if np.ndim(x) == 0 else (x, y, heading)
 
     def curvature_at(self, s):
         """Signed curvature 1/R (1/m, + left) at arc length s; 0 on straights."""
@@ -337,11 +320,9 @@ class Track:
         r[~((r >= 0.0) & (np.abs(u - 0.5) <= 0.5))] = np.inf     # misses; NaN (parallel) too
         return r.min(axis=1, initial=float(max_range))
 
-
 def load_track(spec):
     """'aalborg' (the embedded table) or the path of a TORCS track XML file."""
     return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
-
 
 # ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit ---------
 # car1-trb1 (SCR's car) as the reference's TORCS build has it (vtorcs-RL-color: ../shared/
@@ -358,13 +339,12 @@ STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; ste
 GRIP_ALONG, GRIP_ACROSS = 2.9, 1.6  # CALIBRATED (stops, corners, step steers): the peaks
 SLIDING_GRIP = 0.8       # CALIBRATED (alike): kept past the ellipse (Wheels: dynamic friction)
 GRIP_SPINNING = 1.7      # CALIBRATED (launches): a spinning tyre's drive (80% x 1.92 is 1.54)
-# CALIBRATED (step steers of 0.1 to full lock at 45-120 km/h, six pedal settings): the steering
-# (car_advance, step 3). The heading turns at u tan(delta) / effective_wheelbase (understeer,
-# more under power: the Rear Differential's limited slip), at most the front tyres' limit
-# YAW_LIMIT_RAD_S / (1 + YAW_LIMIT_POWER_S_PER_M accel u), lost braking as 1 - (brake /
-# lock)^2, lock = FRONT_LOCK_BRAKE with the throttle shut, lower against an open one. The rear
-# tyres slip outward at REAR_SLIP_S2 r u^2 (m/s; r the yaw rate), so that above 27 m/s the
-# CG's speedY points out of the turn as TORCS's does, lagging by REAR_SLIP_LAG_S.
+# CALIBRATED (step steers of 0.1 to full lock at 45-120 km/h, six pedal settings), car_advance's
+# step 3: the heading turns at u tan(delta) / effective_wheelbase (understeer, more under power:
+# the Rear Differential's limited slip), at most the front tyres' YAW_LIMIT_RAD_S / (1 +
+# YAW_LIMIT_POWER_S_PER_M accel u), lost braking as 1 - (brake / lock)^2 (lock: FRONT_LOCK_BRAKE,
+# less under throttle). The rear slips outward at REAR_SLIP_S2 r u^2 (m/s, r the yaw rate; lag
+# REAR_SLIP_LAG_S): above 27 m/s the CG's speedY points out of the turn, as TORCS's.
 UNDERSTEER_MS, POWER_UNDERSTEER = 90.0, 1.7
 YAW_LIMIT_RAD_S, YAW_LIMIT_POWER_S_PER_M = 1.3, 0.03
 FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
@@ -380,8 +360,7 @@ REV_LIMIT, REV_MAX, IDLE_RPM = 9152.0, 10000.0, 900.0     # Engine: revs limiter
 GEAR_RATIO = (0.0, 3.0, 1.9, 1.4, 1.1, 0.9, 0.77)         # Gearbox: 1st-6th (index = gear)
 FINAL_DRIVE = 4.5                           # Rear Differential: ratio
 EFFICIENCY = 0.95 * 0.9625     # Gearbox: gears' efficiency (0.94-0.983), Rear Differential's
-# The reference client's gearbox: up at 50, 80, 110, 140, 170 km/h, down 10 km/h lower (so that
-# it does not hunt at a threshold); index = current gear.
+# The reference client's gearbox (index = gear): up as listed, down 10 km/h lower (not to hunt)
 UPSHIFT_MS = tuple(v / 3.6 for v in (0, 50, 80, 110, 140, 170, math.inf))
 DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
 LAUNCH_RPM = 4000.0      # in first gear the clutch slips, engine at IDLE + accel (LAUNCH - IDLE)
@@ -410,7 +389,6 @@ WHEELSPIN_S = 0.5        # driven wheels' slip speed (m/s) per m/s^2 of drive no
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 SCR_RPM_PER_RPM = 10.0 / RAD_S_TO_RPM      # SCR's "rpm" is 10 x the engine's rad/s (1.047 x rpm)
 
-
 class CarState:
     """One car, placed by its REAR AXLE's centre (the bicycle's pivot; the CG is CG_TO_REAR
     ahead): (x, y), world velocity (vx, vy), yaw (rad, anticlockwise from +x), yaw_rate; steer
@@ -422,11 +400,10 @@ class CarState:
     def __init__(self, x_cg, y_cg, yaw, speed=0.0):
         """CG at (x_cg, y_cg), heading yaw, moving along it at speed (m/s) in the box's gear."""
         self.x, self.y = x_cg - CG_TO_REAR * math.cos(yaw), y_cg - CG_TO_REAR * math.sin(yaw)
-        self.yaw, self.yaw_rate, self.rear_slip = yaw, 0.0, 0.0
+        self.yaw, self.yaw_rate, self.rear_slip, self.shifting, self.steer = yaw, 0.0, 0.0, 0.0, 0.0
         self.vx, self.vy = speed * math.cos(yaw), speed * math.sin(yaw)
         self.gear = bisect.bisect_right(UPSHIFT_MS, speed, 1, len(UPSHIFT_MS) - 1)
         self.rpm, self.wheelspin, self.a_limit = IDLE_RPM, 0.0, GRIP_ACROSS * G
-        self.shifting, self.steer = 0.0, 0.0
 
     @property
     def pose(self):
@@ -434,23 +411,17 @@ class CarState:
         return (self.x + CG_TO_REAR * math.cos(self.yaw),
                 self.y + CG_TO_REAR * math.sin(self.yaw), self.yaw)
 
-
 def automatic_gear(gear, u):
     """The gear the box picks at speed u (m/s) along the heading, from ``gear`` (1-6)."""
-    if u > UPSHIFT_MS[gear]:
-        return gear + 1
-    return gear - 1 if u < DOWNSHIFT_MS[gear] else gear
-
+    return gear + 1 if u > UPSHIFT_MS[gear] else gear - 1 if u < DOWNSHIFT_MS[gear] else gear
 
 def effective_wheelbase(u, accel=0.0):
     """The understeering car turns at u tan(delta) / effective_wheelbase (u in m/s)."""
     return WHEELBASE * (1.0 + (1.0 + POWER_UNDERSTEER * accel) * (u / UNDERSTEER_MS) ** 2)
 
-
 def front_lock_brake(accel):
     """The brake that locks the front wheels at throttle accel."""
     return FRONT_LOCK_BRAKE + (FRONT_LOCK_BRAKE_AT_FULL_THROTTLE - FRONT_LOCK_BRAKE) * accel
-
 
 def yaw_limit(accel, brake, u):
     """The front tyres' limit on the turn (rad/s): lower under power and braking."""
@@ -458,24 +429,20 @@ def yaw_limit(accel, brake, u):
     unlocked = unlocked * (unlocked > 0.0)          # 0 past the lock (floats or arrays alike)
     return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
 
-
 def turn_keeping_brake(v, curvature, accel):
     """The hardest brake leaving the front tyres the turn v curvature with TURN_MARGIN."""
     turn_share = np.abs(v * curvature) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
     return front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0)
-
 
 def full_lock_speed(curvature):
     """The top speed (m/s) at which full lock, pedals up, turns on this curvature (an array):
     v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r = v tan(lock) / effective_wheelbase,
     is a quadratic in v^2 (0: even a crawl is too fast)."""
     k_sq = (WHEELBASE / math.tan(STEER_LOCK)) ** 2
-    a = k_sq / UNDERSTEER_MS ** 4
-    b = 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
+    a, b = k_sq / UNDERSTEER_MS ** 4, 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
     with np.errstate(divide="ignore"):
         c = k_sq - 1.0 / np.square(curvature)
     return np.sqrt(np.maximum(-b + np.sqrt(b * b - 4.0 * a * c), 0.0) / (2.0 * a))
-
 
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
     """Advance ``car`` one substep of dt s: steer in [-1, 1] (+1 full left), accel and brake in
@@ -510,9 +477,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
     steer_drag = abs(u * car.yaw_rate * math.tan(steer * STEER_LOCK)) * FRONT_TURN_SHARE
     resist = (brake * BRAKE_DECEL + rolling * G + engine_brake + steer_drag) * dt
     u_target = u_free - min(max(u_free, -resist), resist)
-    # 3. the bicycle: where the velocity should be after dt. The heading turns at the
-    # understeering rate, eased toward the front tyres' limit as r / sqrt(1 + (r / r_max)^2);
-    # the rear axle moves along it, slipping outward
+    # 3. the bicycle: the velocity after dt. The heading turns at the understeering rate, eased
+    # toward the front tyres' limit, r / sqrt(1 + (r / r_max)^2); the rear axle follows, slips out
     yaw_rate = u_target * math.tan(steer * STEER_LOCK) / effective_wheelbase(u, accel)
     r_max = yaw_limit(accel, brake, u)
     yaw_rate = yaw_rate / math.sqrt(1.0 + (yaw_rate / r_max) ** 2) if r_max > 0.0 else 0.0
@@ -535,10 +501,8 @@ def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTAN
         turn = math.atan2(vx * vy_new - vy * vx_new, vx * vx_new + vy * vy_new) / dt
         yaw_rate = turn + min(max(yaw_rate - turn, -SLIDE_YAW_RATE), SLIDE_YAW_RATE)
     car.yaw, car.yaw_rate, car.vx, car.vy = car.yaw + yaw_rate * dt, yaw_rate, vx_new, vy_new
-    car.x, car.y = car.x + vx_new * dt, car.y + vy_new * dt
-    car.a_limit = a_across
+    car.x, car.y, car.a_limit = car.x + vx_new * dt, car.y + vy_new * dt, a_across
     return min(use, 1.0)
-
 
 def car_readings(car, brake=0.0):
     """SCR's readings at the CG: speed_x along the heading, speed_y to the left (m/s), the
@@ -547,8 +511,7 @@ def car_readings(car, brake=0.0):
     u = car.vx * cos_yaw + car.vy * sin_yaw
     w = -car.vx * sin_yaw + car.vy * cos_yaw              # the rear axle's sideways slip
     r, delta = car.yaw_rate, car.steer * STEER_LOCK
-    front_side = (w + r * WHEELBASE) * math.sin(delta)
-    rear_slip = WHEELSPIN_S * car.wheelspin
+    front_side, rear_slip = (w + r * WHEELBASE) * math.sin(delta), WHEELSPIN_S * car.wheelspin
     share = brake * BRAKE_TORQUE_DECEL / (car.a_limit * GRIP_ALONG / GRIP_ACROSS)
     if share >= 1.0:
         return u, w + r * CG_TO_REAR, (0.0, 0.0, 0.0, 0.0)
@@ -561,20 +524,23 @@ def car_readings(car, brake=0.0):
                   (u - r * WHEEL_Y_REAR + rear_slip) * rear)
     return u, w + r * CG_TO_REAR, wheel_spin
 
-
 # ---- Sensors (§3.3, Table 1): SCR's readings and the reference implementation's 29 values -----
-# Rangefinder fans in SCR's convention: degrees CLOCKWISE from the car's heading, so a negative
-# angle points left and track[0] of the reference fan is the ray 45 degrees to the left.
+# Fans in SCR's way: degrees CLOCKWISE from the heading (negative: left; reference track[0]: -45)
 REFERENCE_ANGLES = (-45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
                     0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0)    # the reference client's
 SCR_ANGLES = tuple(float(a) for a in range(-90, 91, 10))               # the SCR server's default
 N_RANGEFINDERS, RANGE_MAX = 19, 200.0              # SCR's track sensor: 19 rays of 200 m
 OPPONENT_SECTORS, OPPONENT_NONE = 36, 200.0        # SCR's opponents sensor: 10-deg sectors
 MS_TO_KMH = 3.6
-# The reference's scaling: angle / pi, track / 200, trackPos, speeds / 300, spin / 100, rpm / 1e4
-OBS_SCALE = np.array([1 / math.pi] + [1 / RANGE_MAX] * N_RANGEFINDERS + [1.0]
-                     + [1 / 300.0] * 3 + [1 / 100.0] * 4 + [1 / 10000.0])
-
+# The 29 values (Table 1's first 24, then the reference's): the scale of SCR's raw reading, bounds
+OBSERVATION = (  # reading, count, scale, low, high
+    ("angle", 1, 1 / math.pi, -1.0, 1.0),                             # rad in [-pi, pi]
+    ("track", N_RANGEFINDERS, 1 / RANGE_MAX, -1 / RANGE_MAX, 1.0),    # m to 200; -1 off it
+    ("trackPos", 1, 1.0, -np.inf, np.inf),
+    ("speedX, speedY, speedZ", 3, 1 / 300.0, -np.inf, np.inf),        # km/h
+    ("wheelSpinVel", 4, 1 / 100.0, -np.inf, np.inf),                  # rad/s
+    ("rpm", 1, 1 / 10000.0, 0.0, 1.0))
+OBS_SCALE = np.repeat([row[2] for row in OBSERVATION], [row[1] for row in OBSERVATION])
 
 def rangefinder_fan(spec):
     """'reference', 'scr' or 19 angles (SCR's clockwise degrees) -> an array of 19 angles."""
@@ -583,17 +549,15 @@ def rangefinder_fan(spec):
                           if isinstance(spec, str) else spec, float)
     except (KeyError, TypeError, ValueError):
         angles = np.zeros(0)
-    if angles.shape != (N_RANGEFINDERS,) or not np.all(np.abs(angles) <= 180.0):
-        raise ValueError(f"rangefinder_angles: expected 'reference', 'scr' or {N_RANGEFINDERS} "
-                         f"finite angles in [-180, 180] degrees, got {spec!r}")
+    _check(angles.shape == (N_RANGEFINDERS,) and np.all(np.abs(angles) <= 180.0), "rangefinder_"
+           f"angles: expected 'reference', 'scr' or {N_RANGEFINDERS} finite angles in [-180, 180] "
+           f"degrees, got {spec!r}")
     return angles
-
 
 def scaled_observation(angle, track, track_pos, speed_x, speed_y, speed_z, wheel_spin, rpm):
     """The reference's 29-vector (float32) from SCR's raw readings (rad, m, km/h, rad/s, rpm)."""
     raw = np.hstack(([angle], track, [track_pos, speed_x, speed_y, speed_z], wheel_spin, [rpm]))
     return (raw * OBS_SCALE).astype(np.float32)
-
 
 def opponents_sensor(x, y, yaw, xs, ys):
     """SCR's opponents sensor as the SCR server computes it: sector k (of each car's angle from
@@ -609,13 +573,11 @@ def opponents_sensor(x, y, yaw, xs, ys):
     np.minimum.at(out, sector[seen], dist[seen])
     return out
 
-
 # ---- Opponents (§4.2): TORCS's starting grid, computer-driven cars, contact between cars ------
 # TORCS 1.3.7's grid (raceinit.cpp, initStartingGrid) with Aalborg's defaults: 2 columns; place i
 # (0 = pole) 10 + 10 (i // 2) + 5 (i % 2) m behind the line; the columns at 1/3 and 2/3 of the
 # width, the pole's on the inside of the first turn.
 GRID_COLUMNS, GRID_TO_START_M, GRID_ROW_M, GRID_STAGGER_M = 2, 10.0, 10.0, 5.0
-
 
 def starting_grid(track, n_cars):
     """(metres behind the start line, offset + left) of each grid place, pole first."""
@@ -625,7 +587,6 @@ def starting_grid(track, n_cars):
     if next((seg.kind for seg in track.segments if seg.kind != "str"), "rgt") == "lft":
         from_pole_side = track.width - from_pole_side         # the pole on the inside
     return behind, from_pole_side - 0.5 * track.width
-
 
 class DriverSkill(NamedTuple):
     """A computer driver's share of the grip in corners and braking, top speed, reaction time
@@ -637,24 +598,20 @@ class DriverSkill(NamedTuple):
     reaction_s: float
     lane: int
 
-
-# Lap times alone on Aalborg (benchmarks/opponents.py) of 83 to 112 s, set against TORCS's own
-# robots with this car on real TORCS's Aalborg, 83-92 s (benchmarks/real_torcs.py): the pro and
-# semi-pro keep to the racing line as fast as bt and berniw; the three slower levels, off it,
-# are slower than our actors.
+# Lap times alone on Aalborg (benchmarks/opponents.py) 83-112 s, against TORCS's robots with this
+# car on real TORCS's Aalborg, 83-92 s (benchmarks/real_torcs.py): the pro and semi-pro keep to
+# the racing line as fast as bt and berniw; the three slower levels, off it, are slower than ours.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 2),
     DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 2),
     DriverSkill("amateur", 0.58, 0.55, 210.0, 0.50, 3),
     DriverSkill("rookie", 0.50, 0.45, 180.0, 0.60, 1),
-    DriverSkill("novice", 0.42, 0.40, 150.0, 0.80, 3),
-)
+    DriverSkill("novice", 0.42, 0.40, 150.0, 0.80, 3))
 SKILL_NAMES = tuple(skill.name for skill in SKILLS)
 # §4.2's field: its car "easily" overtook its 9 TORCS robots and led after one or two laps, so
 # they were slower than it; the three levels slower than our actors stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
-# A driver's lanes: the racing line (share 0) and lines part of the way from it to the right (-)
-# and left (+) edges.
+# A driver's lanes: that share of the way from the racing line (0) to the right (-) or left (+) edge
 LANE_SHARES = (-1.0, -0.5, 0.0, 0.5, 1.0)
 N_LANES = len(LANE_SHARES)
 LANE_EDGE_M = 1.4            # the outer lanes' distance from the edges: a half width + 0.43 m
@@ -686,22 +643,17 @@ _Q = np.radians(np.arange(0.0, 61.0))
 CORNER_AT_FULL_LOCK = ((_R + _B) * np.sin(_Q) + _A * (np.cos(_Q) - 1.0),
                        (_R + _B) * (1.0 - np.cos(_Q)) + _A * np.sin(_Q))
 
-
 def default_field(n):
     """Skill names of n opponents spread over all five levels, fastest first."""
     return tuple(SKILL_NAMES[k * len(SKILLS) // n] for k in range(n))
 
-
 def room_behind(along, v_lead):
-    """Bumper-to-bumper road (m) to where a driver keeps behind a car ``along`` m ahead (CG to
-    CG) moving at v_lead."""
+    """Bumper-to-bumper road (m) to one's place behind a car ``along`` m (CGs) ahead at v_lead."""
     return along - CAR_LENGTH - np.where(v_lead < CREEP_MS, STOP_M, FOLLOW_M)
-
 
 def lane_half_span(track):
     """How far the outer lanes (and the racing line at most) keep from the axis (m)."""
     return max(0.5 * track.width - LANE_EDGE_M, 0.0)
-
 
 @functools.lru_cache(maxsize=4)
 def racing_line(track):
@@ -728,14 +680,12 @@ def racing_line(track):
     s.flags.writeable = d.flags.writeable = False              # cached: shared, read-only
     return s, d
 
-
 @functools.lru_cache(maxsize=4)
 def speed_profiles(track):
     """(lane offsets, lane curvatures (lanes, bins), speeds (m/s; levels, lanes, bins)) every
-    PROFILE_DS m. Lane k is LANE_SHARES[k] of the way from the racing line to an edge. A bin's
-    speed is for the tightest curve within PROFILE_AHEAD_M (grip mu (g + D v^2) = v^2 |kappa|, D
-    the downforce; at most full_lock_speed and the top speed), lowered to what braking reaches
-    by the next bin (a backward pass, twice round)."""
+    PROFILE_DS m. A bin's speed is for the tightest curve within PROFILE_AHEAD_M (grip mu (g + D
+    v^2) = v^2 |kappa|, D the downforce; at most full_lock_speed and the top speed), lowered to
+    what braking reaches by the next bin (a backward pass, twice round)."""
     half = lane_half_span(track)
     s_line, line = racing_line(track)
     share = np.array(LANE_SHARES)[:, None]
@@ -777,22 +727,18 @@ def speed_profiles(track):
     lanes.flags.writeable = curvature.flags.writeable = table.flags.writeable = False
     return lanes, curvature, table
 
-
 class ScriptedDrivers:
-    """Compete mode's computer-driven cars (from the lanes nearest their grid places ``s``,
-    ``offsets``), all decided at once each control step:
+    """Compete mode's computer-driven cars (grid places ``s``, ``offsets``), all at once each step:
 
     1. Lane: the one with the most free road ahead (to where it would keep behind the nearest
        car not pulling away, in the lane or, moving, on the way), less LANE_COST a lane from
        its preferred one, plus STAY_M for its own; never across a car alongside.
-    2. Speed: its skill's profile on that lane where it will be after the action, capped by
-       Gipps's safe speed behind each car in its path (reacting for T and braking at b, it stops
-       within the gap plus the leader's stopping distance at the grip limit): v = -b T +
-       sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2).
-    3. Controls: throttle for the speed deficit, brake to reach the target within the action
-       (capped by turn_keeping_brake); pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v
-       ahead (curvature 2 y / l^2 from the rear axle, no tighter than the ellipse leaves beside
-       the braking), steered through car_advance's step 3 inverted.
+    2. Speed: its skill's profile on that lane an action ahead, capped by Gipps's safe speed behind
+       each car in its path (reacting in T, braking at b, it stops within the gap plus the leader's
+       stop at the grip limit): v = -b T + sqrt((b T)^2 + 2 b gap + (b / b_lead) v_lead^2).
+    3. Controls: throttle for the speed deficit, brake for the target within the action (at most
+       turn_keeping_brake); pure pursuit of the lane's point PURSUIT_M + PURSUIT_S v ahead (from
+       the rear axle, in the ellipse beside the braking), steering by car_advance's step 3 inverted.
     4. Stopped behind a stopped car with a lane clear of it, it pulls out at full lock at
        CREEP_MS once its near front corner's path (CORNER_AT_FULL_LOCK) clears that car, or
        after STUCK_S anyway (Gipps's speed alone would keep it there)."""
@@ -812,8 +758,7 @@ class ScriptedDrivers:
         return np.floor(np.mod(s, self.track.length) / PROFILE_DS).astype(int)
 
     def _lanes_at(self, s):
-        """The lanes' offsets (lanes, len(s)) at arc lengths s."""
-        return self.lanes[:, self._bins(s)]
+        return self.lanes[:, self._bins(s)]             # the lanes' offsets (lanes, len(s)) at s
 
     def act(self, s, offset, heading, v_along, half_across, rear):
         """(steer, accel, brake) of cars 1, 2, ... (car 0 is ours) from arrays over all cars:
@@ -919,7 +864,6 @@ class ScriptedDrivers:
         self.lane = np.where(boxed_in, np.abs(d_me[:, None] - here).argmin(axis=1), best)
         return self.lane, in_path
 
-
 # Contact: a car is a CAR_LENGTH x CAR_WIDTH rectangle on its CG; the broad phase uses circles
 # about the CGs, the narrow phase the separating-axis test.
 CG_RADIUS = math.hypot(0.5 * CAR_LENGTH, 0.5 * CAR_WIDTH)    # 2.46 m
@@ -929,7 +873,6 @@ RESTITUTION = 0.1            # of the closing speed along the contact normal (ne
 DAMAGE_PER_NS = 0.1          # of impulse, as TORCS's car-car rule: a 10 m/s rear-end ~630 each
 CONTACT_SLOP_M = 1e-3        # cars pushed apart are left this far apart
 CONTACT_HOLD_M = 0.05        # a contact lasts while the cars stay closer than this
-
 
 def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
     """Separating-axis test of two cars' rectangles: (depth, nx, ny), their projections' least
@@ -945,14 +888,12 @@ def rectangle_overlap(xa, ya, yawa, xb, yb, yawb):
             best = (reach - abs(along), *((ux, uy) if along >= 0.0 else (-ux, -uy)))
     return best
 
-
 def pairs_in_reach(x, y, speed, duration, i, j):
     """The pairs (i, j) of cars (CGs at x, y) that may touch within ``duration`` s: without
     contact each moves at most speed T + A_MAX T^2 / 2."""
     reach = 2.0 * CG_RADIUS + (speed[i] + speed[j]) * duration + A_MAX * duration ** 2
     close = (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < reach ** 2
     return list(zip(i[close].tolist(), j[close].tolist()))
-
 
 def collide(cars, pairs, touching, damage):
     """Contact among ``pairs`` after a substep: (pairs in contact, any impulse?). Overlapping
@@ -985,16 +926,12 @@ def collide(cars, pairs, touching, damage):
             break
     return now, hit
 
-
 # ---- The environment: §4.2's train and compete modes, §3.3's sensors and eq. 10 -------------
 END_REASONS = ("off_track", "backwards", "no_progress", "max_laps", "max_steps")  # 3 terminate
 REWARD_WEIGHTS = ("alpha", "beta", "gamma", "kappa", "literal_sin")   # reward.reward_terms'
 
-
 def _require(ok, name, wanted, value):
-    if not ok:
-        raise ValueError(f"{name} must be {wanted}, got {value!r}")
-
+    _check(ok, f"{name} must be {wanted}, got {value!r}")
 
 class TorcsEnv(gym.Env):
     """TORCS-like racing (paper §3.3, §4.2): a car1-trb1 (``car_advance``) alone ("train", as
@@ -1014,7 +951,8 @@ class TorcsEnv(gym.Env):
 
     ## Observation space
     ``Box(29,) float32``, the 29 values of §3.2's text and the reference (Table 1 lists the
-    first 24), scaled as the reference did:
+    first 24), scaled as the reference did (OBSERVATION); ``rangefinder_angles``: "reference",
+    "scr" (-90 to 90 by 10) or 19 angles, SCR's way:
 
     | index | reading | raw unit | scaled |
     |---|---|---|---|
@@ -1024,8 +962,6 @@ class TorcsEnv(gym.Env):
     | 21-23 | speedX, speedY (+ left), speedZ (0: the track is flat), at the CG | km/h | / 300 |
     | 24-27 | wheelSpinVel: front right, front left, rear right, rear left; slower than they roll while braked, 0 once the brake locks them | rad/s | / 100 |
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
-
-    ``rangefinder_angles``: "reference", "scr" (-90 to 90 by 10) or 19 angles, SCR's way.
 
     ## Reward
     Eq. 10 (reward.py; ``reward_kwargs`` alpha, beta, gamma, literal_sin, and kappa, a cost of
@@ -1057,18 +993,17 @@ class TorcsEnv(gym.Env):
     negative until the line is first crossed (lap 1 starts); racePos counts who is further.
     info's ``collisions`` counts ours; ``env.opponent_lap_times`` has the opponents' laps."""
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
+    metadata = {"render_modes": [], "render_fps": 5}      # it draws nothing: views wrap it
 
     def __init__(self, track=None, mode="train", *, control_dt=0.2, physics_dt=0.02,
                  max_steps=60000, max_laps=None, rangefinder_angles="reference",
                  reward_kwargs=None, no_progress_window_s=10.0, no_progress_kmh=5.0,
-                 render_mode=None, render_size=600, opponent_skills=None, start_position=None,
-                 grid_jitter_m=None):
+                 opponent_skills=None, start_position=None, grid_jitter_m=None):
         _require(mode in ("train", "compete"), "mode", "'train' or 'compete'", mode)
         given = [k for k, v in (("opponent_skills", opponent_skills), ("start_position",
                  start_position), ("grid_jitter_m", grid_jitter_m)) if v is not None]
-        if mode == "train" and given:
-            raise ValueError(f"{', '.join(given)}: compete-mode options, but mode='train'")
+        _check(mode == "compete" or not given, f"{', '.join(given)}: compete-mode options, but "
+               "mode='train'")
         track = Track.from_torcs_xml(track) if isinstance(track, (str, Path)) else track
         _require(isinstance(track, (Track, type(None))), "track",
                  "None (Aalborg), a Track or a TORCS XML path", track)
@@ -1079,8 +1014,6 @@ class TorcsEnv(gym.Env):
         _require(physics_dt <= 0.02 + 1e-12, "physics_dt", "at most 0.02 s", physics_dt)
         for name, v in (("max_steps", max_steps), ("max_laps", max_laps or 1)):
             _require(isinstance(v, (int, np.integer)) and v > 0, name, "a positive integer", v)
-        _require(render_mode in (None, *self.metadata["render_modes"]), "render_mode",
-                 "None, 'human' or 'rgb_array'", render_mode)
         self.reward_kwargs = dict(reward_kwargs or {})
         unknown = set(self.reward_kwargs) - set(REWARD_WEIGHTS)
         _require(not unknown, "reward_kwargs", f"keywords of {REWARD_WEIGHTS}", sorted(unknown))
@@ -1093,16 +1026,13 @@ class TorcsEnv(gym.Env):
         self.max_steps, self.max_laps = int(max_steps), max_laps
         self._window = max(1, round(no_progress_window_s / self.control_dt))
         self._min_progress_m = no_progress_kmh / MS_TO_KMH * self._window * self.control_dt
-        self.render_mode, self.render_size, self._renderer = render_mode, render_size, None
-        self._cars = None
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
         self.action_space = spaces.Box(np.array([-1, 0, 0], np.float32),
                                        np.array([1, 1, 1], np.float32), dtype=np.float32)
-        # the scaled bounds: angle, track (-1 off it), trackPos, speeds, wheelSpinVel, rpm
-        low = np.array([-1.0] + [-1 / RANGE_MAX] * N_RANGEFINDERS + [-np.inf] * 8 + [0.0])
-        high = np.array([1.0] * (1 + N_RANGEFINDERS) + [np.inf] * 8 + [1.0])
-        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        self.n_opponents, self.opponent_skills = 0, ()
+        low, high = (np.repeat([row[k] for row in OBSERVATION], [row[1] for row in OBSERVATION])
+                     .astype(np.float32) for k in (3, 4))
+        self.observation_space = spaces.Box(low, high)
+        self._cars, self.n_opponents, self.opponent_skills = None, 0, ()
         if mode == "train":
             return
         start, names = self._field(5 if start_position is None else start_position,
@@ -1128,14 +1058,12 @@ class TorcsEnv(gym.Env):
         options = dict(options or {})
         start_s, start_kmh = options.pop("start_s", 0.0), options.pop("start_speed_kmh", 0.0)
         field = {k: options.pop(k) for k in ("start_position", "opponent_skills") if k in options}
-        if options:
-            raise ValueError(f"reset: unknown options {sorted(options)}")
-        if not (isinstance(start_s, (int, float)) and isinstance(start_kmh, (int, float))
-                and math.isfinite(start_s) and 0 <= start_kmh < math.inf):
-            raise ValueError(f"reset: start_s must be a finite number and start_speed_kmh >= 0,"
-                             f" got {start_s!r}, {start_kmh!r}")
-        if field and self.mode == "train":
-            raise ValueError(f"reset: {', '.join(field)}: compete-mode options")
+        _check(not options, f"reset: unknown options {sorted(options)}")
+        _check(isinstance(start_s, (int, float)) and isinstance(start_kmh, (int, float))
+               and math.isfinite(start_s) and 0 <= start_kmh < math.inf, "reset: start_s must be "
+               f"a finite number and start_speed_kmh >= 0, got {start_s!r}, {start_kmh!r}")
+        _check(not field or self.mode == "compete",
+               f"reset: {', '.join(field)}: compete-mode options")
         if self.mode == "train":
             self._cars = [CarState(*self.track.point_at(float(start_s)), start_kmh / MS_TO_KMH)]
             self._race, self._drivers = np.zeros(1), None
@@ -1150,14 +1078,10 @@ class TorcsEnv(gym.Env):
         self._race_start, self._lap_start = self._race[0], np.zeros(n)
         self._lap_times = [[] for _ in range(n)]
         self._damage, self._touching, self._collisions = np.zeros(n), set(), 0
-        self._piece = self._s = None
-        self._time = self._steps = 0
+        self._piece, self._s, self._time, self._steps = None, None, 0, 0
         self._progress = [0.0] * (self._window + 1)     # distRaced over the no-progress window
         self._follow_cars()
-        obs, self._info = self._observe(0.0, 0.0, 0.0)
-        if self.render_mode == "human":
-            self.render()
-        return obs, self._info
+        return self._observe(0.0, 0.0, 0.0)
 
     def step(self, action):
         if self._cars is None:
@@ -1172,33 +1096,12 @@ class TorcsEnv(gym.Env):
         if self._drivers is not None:
             controls += zip(*(c.tolist() for c in self._drivers.act(*self._for_drivers)))
         grip_use = self._advance(controls)
-        self._time += self.control_dt
-        self._steps += 1
+        self._time, self._steps = self._time + self.control_dt, self._steps + 1
         self._follow_cars()
         obs, info = self._observe(controls[0][0], controls[0][2], grip_use)   # observe,
         r = float(eq10.total(info["reward_terms"]))                          # reward,
         terminated, truncated = self._episode_end(info)                      # the end
-        self._info = info
-        if self.render_mode == "human":
-            self.render()
         return obs, r, terminated, truncated, info
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() needs TorcsEnv(render_mode='rgb_array' or 'human')")
-            return None
-        if self._renderer is None:
-            self._renderer = TopDownRenderer(self.track, self.render_size)
-        frame = self._renderer.draw([c.pose for c in self._cars], self.angles_deg,
-                                    self._info["track"])
-        if self.render_mode == "rgb_array":
-            return frame
-        self._renderer.show(frame)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-        self._renderer = None
 
     @property
     def opponent_lap_times(self):
@@ -1216,8 +1119,7 @@ class TorcsEnv(gym.Env):
         jitter = rng.uniform(-self.grid_jitter_m, self.grid_jitter_m, (2, n))
         jitter[:, 0] = 0.0                                           # ours stands exactly
         s0, d0 = -(behind[place] + jitter[0]), offset[place] + jitter[1]
-        self._cars = [CarState(*self.track.point_at(start_s + s, d), speed)
-                      for s, d in zip(s0, d0)]
+        self._cars = [CarState(*self.track.point_at(start_s + s, d), speed) for s, d in zip(s0, d0)]
         skills = [SKILLS[SKILL_NAMES.index(k)] for k in self.opponent_skills]
         self._drivers = ScriptedDrivers(self.track, skills, self.control_dt, start_s + s0[1:],
                                         d0[1:])
@@ -1227,8 +1129,7 @@ class TorcsEnv(gym.Env):
         """All cars through the action's substeps, with contact after each; ours' grip use."""
         surfaces = [(1.0, ROLLING_RESISTANCE) if on else (OFF_TRACK_GRIP, OFF_TRACK_ROLLING)
                     for on in self._on_track]       # read once per action, from the last step
-        pairs = pairs_in_reach(*self._motion, self.control_dt, *self._pairs)
-        grip_use = 0.0
+        pairs, grip_use = pairs_in_reach(*self._motion, self.control_dt, *self._pairs), 0.0
         for _ in range(self._n_sub):
             uses = [car_advance(car, *control, self.physics_dt, *surface)
                     for car, control, surface in zip(self._cars, controls, surfaces)]
@@ -1246,8 +1147,7 @@ class TorcsEnv(gym.Env):
         and laps, on or off the tarmac; what the drivers and the contact check read next."""
         poses = np.array([car.pose for car in self._cars])
         rear = np.array([(c.x, c.y, c.yaw, c.vx, c.vy) for c in self._cars])
-        self._piece, s, offset, heading = self.track.locate(poses[:, 0], poses[:, 1],
-                                                            self._piece)
+        self._piece, s, offset, heading = self.track.locate(poses[:, 0], poses[:, 1], self._piece)
         length = self.track.length
         if self._s is not None:                   # progress along the track, of every car
             ds = (s - self._s + 0.5 * length) % length - 0.5 * length
@@ -1255,8 +1155,7 @@ class TorcsEnv(gym.Env):
             self._count_laps(ds)
         self._s, self._offset, self._heading, self._poses = s, offset, heading, poses
         self._on_track = (np.abs(offset) <= 0.5 * self.track.width).tolist()
-        self._progress[self._steps % len(self._progress)] = float(self._race[0] -
-                                                                   self._race_start)
+        self._progress[self._steps % len(self._progress)] = float(self._race[0] - self._race_start)
         # for the drivers: each car's speed along the track and extent across it
         v_along = rear[:, 3] * np.cos(heading) + rear[:, 4] * np.sin(heading)
         rel = rear[:, 2] - heading
@@ -1276,34 +1175,27 @@ class TorcsEnv(gym.Env):
             self._next_line[k] += 1
 
     def _observe(self, steer, brake, grip_use):
-        """(the 29 values, info): SCR's readings of our car where _follow_cars left it; reads
-        the state, sets none."""
+        """(the 29 values, info): SCR's readings of our car where _follow_cars left it."""
         car, (x, y, yaw), poses = self._cars[0], self._poses[0], self._poses
         track_pos = self._offset[0] / (0.5 * self.track.width)
         angle = float(_wrap(self._heading[0] - yaw))
-        ranges = np.full(N_RANGEFINDERS, -1.0)                      # SCR's reading off it
-        if self._on_track[0]:
-            ranges = self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX)
-        sensor = np.full(OPPONENT_SECTORS, OPPONENT_NONE)
-        if self.n_opponents:
-            sensor = opponents_sensor(x, y, yaw, poses[1:, 0], poses[1:, 1])
+        ranges = (self.track.rangefinders(x, y, yaw, self.angles_deg, RANGE_MAX)
+                  if self._on_track[0] else np.full(N_RANGEFINDERS, -1.0))    # SCR's -1 off it
+        sensor = opponents_sensor(x, y, yaw, poses[1:, 0], poses[1:, 1])    # all 200 alone
         speed_x, speed_y, wheel_spin = car_readings(car, brake)
         laps, scr_rpm = self._lap_times[0], car.rpm * SCR_RPM_PER_RPM
-        info = {
-            "angle": angle, "track": ranges, "trackPos": float(track_pos),
-            "speedX": speed_x * MS_TO_KMH, "speedY": speed_y * MS_TO_KMH, "speedZ": 0.0,
-            "wheelSpinVel": np.array(wheel_spin), "rpm": scr_rpm, "gear": car.gear,
-            "distRaced": float(self._race[0] - self._race_start),
-            "distFromStart": float(self._s[0]), "lap": len(laps),
-            "curLapTime": self._time - self._lap_start[0],
-            "lastLapTime": laps[-1] if laps else 0.0, "lap_times": list(laps),
-            "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
-            "opponents": sensor, "damage": float(self._damage[0]),
-            "pose": (float(x), float(y), float(_wrap(yaw))),
-            "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
-                                              **self.reward_kwargs),
-            "grip_use": grip_use,
-        }
+        info = {"angle": angle, "track": ranges, "trackPos": float(track_pos),
+                "speedX": speed_x * MS_TO_KMH, "speedY": speed_y * MS_TO_KMH, "speedZ": 0.0,
+                "wheelSpinVel": np.array(wheel_spin), "rpm": scr_rpm, "gear": car.gear,
+                "distRaced": float(self._race[0] - self._race_start),
+                "distFromStart": float(self._s[0]), "lap": len(laps),
+                "curLapTime": self._time - self._lap_start[0],
+                "lastLapTime": laps[-1] if laps else 0.0, "lap_times": list(laps),
+                "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
+                "opponents": sensor, "damage": float(self._damage[0]),
+                "pose": (float(x), float(y), float(_wrap(yaw))),
+                "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
+                                                  **self.reward_kwargs), "grip_use": grip_use}
         if self.n_opponents:
             info.update(opponent_poses=np.column_stack((poses[1:, :2], _wrap(poses[1:, 2]))),
                         race_distances=self._race.copy(), collisions=self._collisions)
@@ -1324,68 +1216,5 @@ class TorcsEnv(gym.Env):
             info["end_reason"] = reason
         terminated = reason in END_REASONS[:3]
         return terminated, reason is not None and not terminated
-
-
-# ---- Renderer (Figure 4's colours) and registration -------------------------------------------
-class TopDownRenderer:
-    """Top-down RGB frames (PIL), north up: the track (a quad per piece), the cars (ours blue,
-    the others orange, as in the paper's Figure 4) and our rays."""
-
-    GRASS, TARMAC, EDGE = (58, 110, 52), (96, 96, 100), (235, 235, 235)
-    CAR, OTHER_CAR, RAY = (30, 90, 220), (245, 130, 30), (250, 200, 40)
-
-    def __init__(self, track, size):
-        from PIL import Image, ImageDraw     # only needed to render
-        self._draw, self._figure, self.size = ImageDraw, None, size
-        edges = np.concatenate((track.left, track.right))
-        span = float((edges.max(axis=0) - edges.min(axis=0)).max())
-        self._origin, self._scale = edges.min(axis=0) - 0.04 * span, size / (1.08 * span)
-        self._background = Image.new("RGB", (size, size), self.GRASS)
-        draw, width = ImageDraw.Draw(self._background), max(1, round(0.3 * self._scale))
-        for i, j in zip(range(len(track.s)), np.roll(np.arange(len(track.s)), -1)):
-            draw.polygon(self._px([track.left[i], track.left[j], track.right[j],
-                                   track.right[i]]), fill=self.TARMAC)
-            for edge in (track.left, track.right):
-                draw.line(self._px([edge[i], edge[j]]), fill=self.EDGE, width=width)
-
-    def _px(self, points):
-        """World points (m) -> pixels, y up."""
-        q = ((np.reshape(points, (-1, 2)) - self._origin) * self._scale).tolist()
-        return [(u, self.size - v) for u, v in q]
-
-    def draw(self, poses, angles_deg, ranges):
-        """An (size, size, 3) uint8 frame; poses: (x, y, yaw) of each car's CG, ours first."""
-        x, y, yaw = poses[0]
-        img = self._background.copy()
-        draw = self._draw.Draw(img)
-        if ranges[0] >= 0:                                   # off the track they read -1
-            rays = yaw - np.radians(angles_deg)              # SCR's angles run clockwise
-            ends = np.column_stack((x + ranges * np.cos(rays), y + ranges * np.sin(rays)))
-            for end in self._px(ends):
-                draw.line(self._px([x, y]) + [end], fill=self.RAY, width=1)
-        grow = max(1.0, 10.0 / (CAR_LENGTH * self._scale))  # at least 10 px long, to be seen
-        along = np.array([1.0, -1.0, -1.0, 1.0]) * (0.5 * CAR_LENGTH)    # the corners, in turn
-        across = np.array([1.0, 1.0, -1.0, -1.0]) * (0.5 * CAR_WIDTH)
-        for k in reversed(range(len(poses))):                # ours on top
-            c, s = np.cos(poses[k][2]), np.sin(poses[k][2])
-            corners = np.stack((c * along - s * across, s * along + c * across), axis=-1)
-            draw.polygon(self._px(corners * grow + poses[k][:2]),
-                         fill=self.CAR if k == 0 else self.OTHER_CAR)
-        return np.asarray(img, dtype=np.uint8)
-
-    def show(self, frame):
-        import matplotlib.pyplot as plt
-        if self._figure is None:
-            self._figure, ax = plt.subplots()
-            self._shown = ax.imshow(frame)
-            ax.set_axis_off()
-        self._shown.set_data(frame)
-        plt.pause(0.001)
-
-    def close(self):
-        if self._figure is not None:
-            import matplotlib.pyplot as plt
-            plt.close(self._figure)
-
 
 gym.register(id="TorcsAalborg-v0", entry_point="torcs_env:TorcsEnv")

@@ -6,8 +6,9 @@
 Each run folder is a default `python train.py --seed K --steer-cost KAPPA` (its config.json
 says which). Per run: its length, its first training episode that lapped, its best actor's
 final evaluation (2 greedy laps alone from the line, then the race from 5th), and, with
---torcs, that actor's greedy race alone in real TORCS (benchmarks/real_torcs.py --actors:
-2 laps from the grid, stopped where a TorcsEnv episode would end; its results cached in
+--torcs, that actor's greedy races alone in real TORCS (benchmarks/real_torcs.py --actors
+--repeats 5: 2 laps from the grid, stopped where a TorcsEnv episode would end, race k with
+every steer nudged by k millionths, since TORCS's course is chaotic; cached in
 runs/real_torcs/actors.json, which a run without --torcs reads). Writes
 results/steer_cost.md.
 """
@@ -21,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import real_torcs  # noqa: E402
+from ddpg import DDPG  # noqa: E402
 from train_seeds import markdown  # noqa: E402
 
 REPORT = ROOT / "results" / "steer_cost.md"
@@ -47,11 +49,25 @@ def sim_row(run):
             "race: final P, ended": f"P{race['final_position']}, {ended(race)}"}
 
 
-def torcs_results(out):
-    """{actor file: its real-TORCS race} from real_torcs.py's cache."""
+def torcs_results(out, repeats):
+    """{actor's weights digest: its real-TORCS races} from real_torcs.py's cache."""
     path = out / "actors.json"
     saved = json.loads(path.read_text()) if path.exists() else {}
-    return {row["actor"]: row["TORCS"][0] for row in saved.values() if row["laps"] == 2}
+    return {row["weights"]: row["TORCS"] for row in saved.values()
+            if row["laps"] == 2 and len(row["TORCS"]) == repeats}
+
+
+def digest(actor):
+    return real_torcs.weights_digest(DDPG.load_actor(actor))
+
+
+def in_torcs(races):
+    """"2 of 5 drove 2 laps (97.7, 92.2 s; ...); the others: off_track at 855 m, ..."."""
+    done = [r for r in races if r["reason"] == "max_laps"]
+    laps = "; ".join(", ".join(f"{t:.1f}" for t in r["lap_times"]) for r in done)
+    others = ", ".join(f"{r['reason']} at {r['at_m']:.0f} m" for r in races if r not in done)
+    return (f"{len(done)} of {len(races)} drove 2 laps" + f" ({laps} s)" * bool(done)
+            + f"; the others: {others}" * bool(others))
 
 
 def main(argv=None):
@@ -59,6 +75,8 @@ def main(argv=None):
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="train.py run folders")
     p.add_argument("--torcs", type=Path, help="PREFIX of a TORCS built by tools/build_torcs.sh")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "real_torcs")
+    p.add_argument("--repeats", type=int, default=5, help="TORCS races per actor, race k with "
+                   "its steer nudged by k millionths (TORCS's course is chaotic)")
     a = p.parse_args(argv)
     if missing := [str(r) for r in a.runs if not (r / "summary.json").is_file()]:
         p.error(f"--runs: not finished train.py runs (no summary.json): {', '.join(missing)}")
@@ -66,17 +84,17 @@ def main(argv=None):
     if a.torcs:
         a.out.mkdir(parents=True, exist_ok=True)
         torcs = real_torcs.Torcs(a.torcs, a.out)
-        todo = [x for x in actors if str(x) not in torcs_results(a.out)]
+        todo = [x for x in actors if digest(x) not in torcs_results(a.out, a.repeats)]
         if todo:
-            real_torcs.evaluate_actors(todo, 2, torcs, a.out)
-    in_torcs = torcs_results(a.out)
+            real_torcs.evaluate_actors(todo, 2, torcs, a.out, a.repeats)
+    measured = torcs_results(a.out, a.repeats)
     rows = []
     for run, actor in sorted(zip(a.runs, actors), key=lambda x: sim_row(x[0])["kappa"]):
-        race = in_torcs.get(str(actor))
-        rows.append({**sim_row(run), "real TORCS alone (2 laps)":
-                     real_torcs.race_summary(race) if race else "not measured"})
+        races = measured.get(digest(actor))
+        rows.append({**sim_row(run), f"real TORCS alone, {a.repeats} races":
+                     in_torcs(races) if races else "not measured"})
     text = ("# The default reward: kappa 0 against 0.2\n\n`python benchmarks/steer_cost.py "
-            f"--runs {' '.join(str(r) for r in a.runs)}" + " --torcs PREFIX" * bool(a.torcs)
+            f"--runs {' '.join(str(r) for r in a.runs)}" + f" --torcs PREFIX --repeats {a.repeats}" * bool(a.torcs)
             + "`\n\n" + markdown(rows))
     REPORT.write_text(text)
     print(text)

@@ -9,6 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import torcs_env as E
+import viewer
 
 
 def compete(**kwargs):
@@ -491,16 +492,17 @@ def test_seeded_compete_runs_are_identical():
     assert trajectory(11) == trajectory(11) and trajectory(11) != trajectory(12)
 
 
-def test_checker_rendering_and_options_in_compete_mode():
-    env = gym.make("TorcsAalborg-v0", mode="compete", render_mode="rgb_array", render_size=300)
+def test_checker_view_and_options_in_compete_mode():
+    env = gym.make("TorcsAalborg-v0", mode="compete")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
     assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
-    env.reset(seed=0)
-    frame = env.render()
-    ours = np.all(frame == E.TopDownRenderer.CAR, axis=-1).sum()
-    others = np.all(frame == E.TopDownRenderer.OTHER_CAR, axis=-1).sum()
+    view = viewer.TopDownView(env, render_mode="rgb_array", size=300)
+    view.reset(seed=0)
+    frame = view.render()
+    ours = np.all(frame == viewer.TopDownView.CAR, axis=-1).sum()
+    others = np.all(frame == viewer.TopDownView.OTHER_CAR, axis=-1).sum()
     # the whole track in 300 px: the cars, drawn at least 10 px long, overlap on the grid;
     # the 9 opponents, behind ours, still cover more than ours does
     assert ours > 0 and others > ours

@@ -9,6 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import torcs_env as E
+import viewer
 
 SCALE = np.array([math.pi] + [200.0] * 19 + [1.0, 300.0, 300.0, 300.0] + [100.0] * 4 + [1e4])
 
@@ -418,7 +419,6 @@ def test_bad_constructor_arguments():
                             ({"control_dt": 0.0}, "control_dt"), ({"max_steps": 0}, "max_steps"),
                             ({"max_laps": -1}, "max_laps"), ({"track": 3}, "track"),
                             ({"reward_kwargs": {"delta": 1}}, "reward_kwargs"),
-                            ({"render_mode": "ascii"}, "render_mode"),
                             ({"no_progress_window_s": -1}, "no_progress_window_s"),
                             ({"opponent_skills": ("pro",)}, "compete-mode options"),
                             ({"start_position": 2}, "compete-mode options")):
@@ -569,7 +569,7 @@ def test_seeded_runs_are_identical():
 
 
 def test_gymnasium_checker_and_registration():
-    env = gym.make("TorcsAalborg-v0", render_mode="rgb_array")
+    env = gym.make("TorcsAalborg-v0")
     assert type(env.unwrapped).__module__ == "torcs_env"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -577,20 +577,84 @@ def test_gymnasium_checker_and_registration():
     # the Box is unbounded where SCR's readings are (speeds, wheel spin): the checker says so
     assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
     assert env.observation_space.contains(env.reset(seed=0)[0])
+    # the core draws nothing: a view is a wrapper (viewer.py)
+    assert env.unwrapped.metadata["render_modes"] == [] and env.unwrapped.render_mode is None
+    with pytest.raises(TypeError, match="render_mode"):
+        E.TorcsEnv(render_mode="rgb_array")
 
 
-def test_render_draws_the_car_and_its_rays_on_the_right_side():
-    env = E.TorcsEnv(track=rounded_square(), render_mode="rgb_array", render_size=300,
-                     rangefinder_angles=[-60.0] * 19)   # all to the left
+# --- the top-down view (viewer.py), a wrapper drawing what the env exposes ---------------------
+
+def pixels(frame, colour):
+    """(row, column) of every pixel of exactly this colour."""
+    return np.argwhere(np.all(frame == colour, axis=-1))
+
+
+def test_the_view_leaves_the_environment_as_it_is():
+    def run(wrap):
+        env = E.TorcsEnv(track=rounded_square())
+        env = viewer.TopDownView(env, render_mode="rgb_array", size=80) if wrap else env
+        out = [env.reset(seed=3, options={"start_s": 30.0, "start_speed_kmh": 40.0})[0].tobytes()]
+        for k in range(30):
+            obs, r, terminated, truncated, info = env.step([0.1 * math.sin(k), 0.6, 0.0])
+            out.append((obs.tobytes(), r, terminated, truncated, info["pose"]))
+            if wrap:
+                env.render()
+        return out
+    assert run(True) == run(False)
+
+
+def test_the_view_draws_our_car_where_its_pose_is_and_its_rays_on_the_left():
+    track = rounded_square()
+    env = viewer.TopDownView(E.TorcsEnv(track=track, rangefinder_angles=[-60.0] * 19),
+                             render_mode="rgb_array", size=300)      # all rays 60 deg left
+    assert env.metadata["render_modes"] == ["rgb_array", "human"] and env.render_mode == "rgb_array"
+    with pytest.raises(RuntimeError, match="reset"):
+        env.render()
     env.reset(seed=0)
+    yaw = math.radians(25.0)
+    place(env.unwrapped, 120.0, -1.0, yaw)
+    _, _, _, _, info = env.step([0.0, 0.0, 0.0])
     frame = env.render()
     assert frame.shape == (300, 300, 3) and frame.dtype == np.uint8
-    car = np.argwhere(np.all(frame == E.TopDownRenderer.CAR, axis=-1))
-    rays = np.argwhere(np.all(frame == E.TopDownRenderer.RAY, axis=-1))
+    # the framing: the whole track's edges, north up, a margin of 4% of the larger extent round
+    edges = np.concatenate((track.left, track.right))
+    span = (edges.max(axis=0) - edges.min(axis=0)).max()
+    low, metres_per_px = edges.min(axis=0) - 0.04 * span, 1.08 * span / 300
+    car, rays = pixels(frame, viewer.TopDownView.CAR), pixels(frame, viewer.TopDownView.RAY)
     assert len(car) > 0 and len(rays) > 0
-    # heading +x, so left is +y: up in the image (smaller rows), and ahead (larger columns)
-    assert rays[:, 0].max() <= car[:, 0].max() and rays[:, 0].min() < car[:, 0].min()
-    assert rays[:, 1].mean() > car[:, 1].mean()
+    rows, cols = car[:, 0] + 0.5, car[:, 1] + 0.5                      # pixel centres
+    x, y = low[0] + cols.mean() * metres_per_px, low[1] + (300 - rows.mean()) * metres_per_px
+    x_cg, y_cg, yaw_cg = info["pose"]
+    assert math.hypot(x - x_cg, y - y_cg) < 1.5 * metres_per_px
+    # drawn along its heading: the pixels' long axis, y up, at the pose's yaw
+    cov = np.cov(np.vstack((cols, -rows)))
+    axis = np.linalg.eigh(cov)[1][:, -1]
+    assert abs(math.sin(math.atan2(axis[1], axis[0]) - yaw_cg)) < math.sin(math.radians(8.0))
+    # the rays leave from the car toward its left: a heading of 25 deg, 60 deg to the left of it
+    # is 85 deg, nearly straight up the image (rows decrease), barely to the right
+    assert rays[:, 0].min() < car[:, 0].min() and rays[:, 0].mean() < rows.mean()
+    assert abs(rays[:, 1].mean() - cols.mean()) < abs(rays[:, 0].mean() - rows.mean())
+
+
+def test_the_view_in_human_mode_shows_every_step_in_a_window():
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    before = set(plt.get_fignums())
+    env = viewer.TopDownView(E.TorcsEnv(), render_mode="human", size=120)
+    env.reset(seed=0)
+    figures = set(plt.get_fignums()) - before
+    assert len(figures) == 1 and env.render_mode == "human"
+    for _ in range(3):
+        _, _, _, _, info = env.step([0.0, 1.0, 0.0])
+    shown = plt.figure(figures.pop()).axes[0].images[0].get_array()
+    assert np.array_equal(np.asarray(shown), env.draw(info))   # the last step's frame
+    assert env.render() is None
+    env.close()
+    assert set(plt.get_fignums()) == before
+    with pytest.raises(ValueError, match="render_mode"):
+        viewer.TopDownView(E.TorcsEnv(), render_mode="ascii")
 
 
 # --- which wheel, which side: the readings in a turn and a slide -------------------------------
