@@ -233,14 +233,21 @@ class DDPG:
         self._write(path, self.ACTOR_FILE, {})
 
     @classmethod
-    def load(cls, path):
-        """The agent `save` wrote, exactly: the same next actions and the same next update."""
-        return cls._read(path, cls.CHECKPOINT)
+    def load(cls, path, fmt=CHECKPOINT):
+        """The agent a file holds: a checkpoint exactly as saved (the same next actions and the
+        same next update), or an actor file (ACTOR_FILE) acting as its actor, critic untrained."""
+        state = cls.read_file(path, fmt)
+        try:
+            low, high = state["bounds"].numpy()
+            agent = cls(state["obs_dim"], gym.spaces.Box(low, high, dtype=low.dtype),
+                        DDPGConfig(**state["config"]))
+        except Exception as e:  # of another kind or for another agent
+            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
+        return agent.restore(path, fmt, state)
 
     @classmethod
     def load_actor(cls, path):
-        """An agent that acts as the saved actor; its critic is untrained: not for training."""
-        return cls._read(path, cls.ACTOR_FILE)
+        return cls.load(path, cls.ACTOR_FILE)
 
     def _write(self, path, fmt, state):
         space = self.action_space
@@ -283,17 +290,6 @@ class DDPG:
             raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
         return self
 
-    @classmethod
-    def _read(cls, path, fmt):
-        state = cls.read_file(path, fmt)
-        try:
-            low, high = state["bounds"].numpy()
-            agent = cls(state["obs_dim"], gym.spaces.Box(low, high, dtype=low.dtype),
-                        DDPGConfig(**state["config"]))
-        except Exception as e:  # of another kind or for another agent
-            raise ValueError(f"{path}: cannot load it as a {fmt!r} file: {e}") from e
-        return agent.restore(path, fmt, state)
-
 # ------------------------------------------------------------------ configuration (§4.1) ----
 @dataclass
 class DDPGConfig:
@@ -304,8 +300,9 @@ class DDPGConfig:
     critic_lr: float = 1e-3         # Adam's step size for w, alpha_w in eq. 6 (§4.1)
     batch_size: int = 32            # transitions per update (§4.1)
     tau: float = 0.001              # soft target rate of eqs. 8-9, after every update (§4.1)
-    hidden1: int = 300              # the first hidden layer of both networks (the reference's;
-    hidden2: int = 600              # Figure 2 is an empty image), and the second
+    # The layers of both networks: the reference's sizes, since Figure 2 is an empty image
+    hidden1: int = 300              # the first hidden layer
+    hidden2: int = 600              # the second
     final_init_std: float = 1e-4    # actor's last layer ~ N(0, std^2), the reference's
     noise: str = "reference"        # "reference" (see ExplorationNoise) or "gaussian"
     noise_mu: Tuple[float, ...] = REFERENCE_MU          # "reference": one value per action
@@ -313,8 +310,9 @@ class DDPGConfig:
     noise_sigma: Tuple[float, ...] = REFERENCE_SIGMA
     gaussian_sigma: float = 0.1     # "gaussian": std as a fraction of each action's half range
     epsilon_decay_steps: int = 100_000  # noise scale epsilon: 1 -> 0 linearly (the reference)
-    stochastic_brake: bool = False  # on brake_prob of the exploring steps the brake takes
-    brake_prob: float = 0.1         # STOCHASTIC_BRAKE's noise (the reference author's variant)
+    # The reference author's variant: on brake_prob of the exploring steps, the brake's noise
+    stochastic_brake: bool = False  # ... is STOCHASTIC_BRAKE's
+    brake_prob: float = 0.1
     seed: int = 0                   # seeds network init, noise and replay sampling
     device: str = "cpu"             # torch device
     num_threads: int = 0            # > 0: torch.set_num_threads (process-wide); 0: torch's

@@ -9,7 +9,6 @@ python plot.py [RUN_DIR ...] [--out DIR]; RUN_DIR: the newest runs/*/, else resu
     fig5_training.png  Figure 5, "Model performance in episodes": the paper's rows (mean speed,
                        total distance, var. of the distance from the centre) beside reward per
                        step, total reward and steps; one line per RUN_DIR (seed)
-    race.gif           the race from 5th, following our car
 and prints §4.2's claims, measured: lift-off before corners, where the overtakes that held
 were (in all, and after our first lap: the first lap's are mostly passes off the grid).
 """
@@ -24,7 +23,6 @@ matplotlib.use("Agg")  # files only: no display needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
-from PIL import Image  # noqa: E402
 
 from torcs_env import CAR_LENGTH, CAR_WIDTH, load_track  # noqa: E402
 
@@ -170,7 +168,7 @@ def print_claims(c, where, hold_s):
             print(f"  overtakes held {hold_s:g} s, {which}: {sum(n.values())}; {n['in_corner']} "
                   f"in a corner, {n['after_corner']} within {AFTER_M:.0f} m after one, "
                   f"{n['elsewhere']} elsewhere")
-# -------- Figure 4 and the race: top-down views --------------------------------------------------
+# -------- Figure 4: the overtake, top-down -------------------------------------------------------
 def top_down(ax, track, poses, colors, centre, size_m):
     """A size_m square view round centre: the track's edges and each car a CAR_LENGTH x
     CAR_WIDTH rectangle at its pose (x, y, yaw of its CG)."""
@@ -202,23 +200,6 @@ def fig4_overtake(track, race, dt, hold_s, stride=2):
     fig.tight_layout()
     return fig
 
-def race_gif(track, race, dt, out, every=5, view_m=80.0):
-    """The race, every `every`-th step, in a view following our car."""
-    poses = np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)  # ours 1st
-    colors = [OURS] + [OTHERS] * (poses.shape[1] - 1)
-    (fig, ax), frames = plt.subplots(figsize=(5, 5.3), dpi=75), []
-    for t in range(0, len(poses), every):
-        ax.clear()
-        top_down(ax, track, poses[t], colors, poses[t, 0, :2], view_m)
-        ax.set_title(f"ours: lap {int(race['lap'][t]) + 1}, P{int(race['racePos'][t])}, "
-                     f"{race['speedX'][t]:5.1f} km/h, t = {t * dt:5.1f} s", family="monospace")
-        fig.canvas.draw()
-        rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
-        # one palette for every frame, no dithering: quantizing each frame anew is slow and big
-        frames.append(rgb.quantize(palette=frames[0], dither=Image.Dither.NONE) if frames
-                      else rgb.quantize(64))
-    frames[0].save(out, save_all=True, append_images=frames[1:], duration=100, loop=0)
-    plt.close(fig)
 # -------- Figure 5: training curves --------------------------------------------------------------
 def fig5_training(runs, track):
     """One line per run, labelled "seed N"; on the distance panel one lap (the training's bound)."""
@@ -270,8 +251,6 @@ def main(argv=None):
         write(fig3_track(track, first["alone"]), "fig3_track.png")
     if first["race"] is not None:
         write(fig4_overtake(track, first["race"], dt, hold_s), "fig4_overtake.png")
-        race_gif(track, first["race"], dt, out / "race.gif")
-        written.append("race.gif")
     print(f"wrote to {out}: {', '.join(written) or 'nothing (no episodes, no drives)'}")
     print_claims(claims(track, first["alone"], first["race"]), first["dir"], hold_s)
 

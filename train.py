@@ -4,14 +4,11 @@
     python train.py --episodes 20        # exactly 20 episodes;  --resume RUN_DIR continues one
     python train.py --eval results/actor_aalborg.pt --mode compete   # evaluate only
 
-§4.1's hyperparameters are ddpg.DDPGConfig's defaults. §4.2: about 200 episodes alone, each
-ending off the track or facing backwards (here also after a lap or 2500 steps), then a race
-from 5th against 9 computer-driven cars. The best actor is chosen on drives the final
-evaluation does not use: greedy laps from three points round the track, at rest; the final
-evaluation starts on the line, two laps alone, then the race. A run folder holds config.json,
-episodes.csv, evals.csv (the selection drives), checkpoint.pt and trainer_state.json (for
---resume), actor_best.pt, actor_last.pt and, at the end, summary.json, summary.txt and the
-drives plot.py draws, eval_alone.npz and eval_race.npz.
+§4.1's hyperparameters are ddpg.DDPGConfig's defaults. The best actor is chosen on greedy laps
+from three points round the track, drives the final evaluation (from the line: two laps alone,
+then the race) does not use. A run folder holds config.json, episodes.csv, evals.csv (the
+selection drives), checkpoint.pt and trainer_state.json (for --resume), actor_best.pt,
+actor_last.pt and at the end summary.json, summary.txt, eval_alone.npz and eval_race.npz.
 """
 import argparse
 import csv
@@ -112,8 +109,7 @@ def save(path, obj, columns=None):
     os.replace(tmp, path)
 
 def checked(load, path, flag_name):
-    """load(path) (a checkpoint, an actor, a track); a missing or corrupt file ends the run with
-    an error that names the flag and the file."""
+    """load(path); a missing or corrupt file ends the run with an error naming flag and file."""
     try:
         return load(path)
     except (OSError, ValueError) as e:
@@ -121,8 +117,8 @@ def checked(load, path, flag_name):
 
 # -------- §4.2 Aalborg, training and compete mode ------------------------------------------------
 def make_envs(cfg, track):
-    """The environments a run drives: "train" (its episodes), "select" (the selection drives,
-    a lap each, in the training's mode), "alone" and "race" (the final evaluation)."""
+    """The environments a run drives: "train", "select" (a lap each, in the training's mode),
+    "alone" and "race" (the final evaluation)."""
     def env(mode, max_steps, max_laps):
         field = {"opponent_skills": tuple(cfg.opponents)} if mode == "compete" else {}
         return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
@@ -195,20 +191,17 @@ def select_best(agent, env, cfg, run_dir, state):
     starts = [f * track.length for f in cfg.select_starts]
     drives = [run_episode(env, agent, episode_seed(cfg.seed, SELECT_EPISODE), {"start_s": s})[0]
               for s in starts]
-    laps = sum(d["laps"] for d in drives)
-    collisions = sum(d["collisions"] for d in drives)
-    if laps == len(drives):
-        third = -cfg.control_dt * sum(d["steps"] for d in drives)     # faster is better
-    else:
-        third = sum(d["distance_m"] for d in drives)                  # farther is better
-    score = [laps, -collisions, third]
+    laps, collisions = sum(d["laps"] for d in drives), sum(d["collisions"] for d in drives)
+    faster = -cfg.control_dt * sum(d["steps"] for d in drives)
+    score = [laps, -collisions, faster if laps == len(drives) else sum(d["distance_m"]
+                                                                       for d in drives)]
     best = state["best_score"] is None or score > state["best_score"]
     if best:
         state["best_score"] = score
         agent.save_actor(run_dir / "actor_best.pt")
-    print(f"  selection drives: {laps}/{len(drives)} laps, m: "
-          f"{[round(d['distance_m']) for d in drives]}" + f", {collisions} collisions" *
-          (collisions > 0) + "  (new best)" * best)
+    metres = [round(d["distance_m"]) for d in drives]
+    print(f"  selection drives: {laps}/{len(drives)} laps, m: {metres}"
+          + f", {collisions} collisions" * (collisions > 0) + "  (new best)" * best)
     return [{**d, "episode": state["episode"], "env_steps": state["env_steps"], "start_m": s,
              "time_s": d["steps"] * cfg.control_dt, "new_best": int(best)}
             for s, d in zip(starts, drives)]
@@ -231,9 +224,8 @@ def race_report(m, rec, cfg, skills):
     passes = held_passes(d[:, :1] > d[:, 1:], round(cfg.overtake_hold_s / cfg.control_dt))
     rec["overtakes"] = np.array(passes, int).reshape(-1, 2)           # (step, opponent)
     rec["opponent_skills"] = np.array(skills)                          # in that order
-    after_lap = []
-    for k in range(1, lap.max() + 1):          # our place at the first step with k laps done
-        after_lap.append(int(pos[np.argmax(lap >= k)]))
+    # our place at the first step with k laps done
+    after_lap = [int(pos[np.argmax(lap >= k)]) for k in range(1, lap.max() + 1)]
     m.update(start_position=int(pos[0]), final_position=int(pos[-1]),
              position_after_lap=after_lap, overtakes=len(passes), overtake_steps=passes,
              places_gained=int(pos[0] - pos[-1]),
@@ -272,9 +264,8 @@ def run_done(cfg, episode, env_steps):
     return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
 
 def time_left(cfg, rows, recent=10):
-    """(s left, steps/s): the episodes left at the recent ones' mean length, at least what the
-    step floor needs, at most the budget left, at the recent steps/s. (Scaling the time so far
-    by the episodes left fails once episodes last a lap: 10-50 times the early ones.)"""
+    """(s left, steps/s): the episodes left at the recent ones' mean length (10-50 times the
+    first ones' once they lap), at least the step floor, at most the budget left."""
     first = rows[-recent - 1] if len(rows) > recent else {"episode": 0, "env_steps": 0, "wall_s": 0}
     (e0, s0, w0), (e1, s1, w1) = [[float(r[k]) for k in ("episode", "env_steps", "wall_s")]
                                   for r in (first, rows[-1])]
@@ -361,10 +352,11 @@ def parse_args(argv, config=TrainConfig, description=__doc__):
     for f in dataclasses.fields(config):
         if f.type is dict:
             continue
-        kind = {bool: {"action": "store_true"}, tuple: {"type": lambda s: tuple(s.split(","))}
-                }.get(f.type, {"type": f.type})
-        shown = ",".join(defaults[f.name]) if f.type is tuple and f.name == "opponents" \
-            else defaults[f.name]
+        d = defaults[f.name]
+        kind = {"action": "store_true"} if f.type is bool else {"type": f.type}
+        if f.type is tuple:         # a,b,c: each of the type of the default's
+            kind = {"type": lambda s, t=type(d[0]): tuple(map(t, s.split(",")))}
+        shown = ",".join(map(str, d)) if f.type is tuple else d
         p.add_argument("--" + f.name.replace("_", "-"), **kind, help=f"default: {shown}")
     p.add_argument("--ddpg", action="append", metavar="FIELD=VALUE", help="set a ddpg."
                    f"DDPGConfig field, e.g. tau=0.005 (here: {defaults['ddpg']})")
@@ -420,10 +412,8 @@ def new_run_dir(cfg, run_dir):
     return run_dir
 
 def evaluate_actor(cfg, agent, envs, actor, run_dir, n_eval):
-    """--eval: the actor file's drives, on grids cfg.seed .. + n_eval - 1, each in a sub-folder
-    if there are several."""
-    for i in range(n_eval):
-        c = dataclasses.replace(cfg, seed=cfg.seed + i)
+    """--eval: the actor's drives on grids cfg.seed, ..., + n_eval - 1 (several: a folder each)."""
+    for i, c in enumerate(dataclasses.replace(cfg, seed=cfg.seed + i) for i in range(n_eval)):
         out = run_dir / f"eval{i}" if n_eval > 1 else run_dir
         out.mkdir(parents=True, exist_ok=True)
         save(out / "config.json", dataclasses.asdict(c))

@@ -10,12 +10,23 @@ the opponents (``info["opponent_poses"]`` in compete mode) and our rangefinders
     frame = env.render()               # (600, 600, 3) uint8, north up
 
 With render_mode="human" every reset and step shows the frame in a matplotlib window.
+
+    python viewer.py RUN_DIR [--out FILE]    # the run's recorded race (eval_race.npz) as a GIF
+
+writes race.gif where plot.py writes the run's figures (RUN_DIR if under runs/, else
+runs/plots/<its name>/).
 """
+import argparse
+import json
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 from PIL import Image, ImageDraw
 
-from torcs_env import CAR_LENGTH, CAR_WIDTH
+import plot
+from torcs_env import CAR_LENGTH, CAR_WIDTH, TorcsEnv, load_track
 
 
 class TopDownView(gym.Wrapper):
@@ -118,3 +129,35 @@ class TopDownView(gym.Wrapper):
             draw.polygon(self._px(corners * grow + np.asarray(poses[k][:2])),
                          fill=self.CAR if k == 0 else self.OTHER_CAR)
         return np.asarray(img, dtype=np.uint8)
+
+
+def race_gif(track, race, out, every=5, size=500):
+    """A recorded race (eval_race.npz: our pose and the opponents'), every `every`-th step, as
+    an animated GIF of top-down frames (no rays: the recording has no rangefinders)."""
+    view = TopDownView(TorcsEnv(track=track), size=size)
+    no_rays = np.full(19, -1.0)
+    frames = [Image.fromarray(view.draw({"pose": p, "opponent_poses": o, "track": no_rays}))
+              for p, o in zip(race["pose"][::every], race["opponent_poses"][::every])]
+    # one palette for every frame, no dithering: quantizing each frame anew is slow and big
+    first = frames[0].quantize(64)
+    frames = [first] + [f.quantize(palette=first, dither=Image.Dither.NONE) for f in frames[1:]]
+    frames[0].save(out, save_all=True, append_images=frames[1:], duration=100, loop=0)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="A run's recorded race as an animated GIF.")
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    p.add_argument("--out", type=Path, metavar="FILE", help="default: race.gif beside plot.py's")
+    a = p.parse_args(argv)
+    if not (a.run_dir / "eval_race.npz").is_file():
+        p.error(f"{a.run_dir}: no eval_race.npz (a finished train.py run, or --eval in compete mode)")
+    cfg = json.loads((a.run_dir / "config.json").read_text())
+    out = a.out or plot.output_dir(a.run_dir) / "race.gif"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    race_gif(load_track(cfg["track"]), dict(np.load(a.run_dir / "eval_race.npz")), out,
+             every=max(1, round(1.0 / cfg["control_dt"])))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

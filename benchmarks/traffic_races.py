@@ -31,9 +31,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-import plot  # noqa: E402
 import traffic  # noqa: E402
 import train  # noqa: E402
+import viewer  # noqa: E402
 from ddpg import DDPG  # noqa: E402
 from torcs_env import CAR_LENGTH, PAPER_FIELD, default_field, load_track  # noqa: E402
 from train_seeds import RACE_SEEDS, markdown  # noqa: E402
@@ -169,8 +169,8 @@ def main(argv=None):
            ROOT / "results" / "traffic.png")
     if a.gif:
         cfg = json.loads((first_race / "config.json").read_text())
-        plot.race_gif(load_track(cfg["track"]), dict(np.load(first_race / "eval_race.npz")),
-                      cfg["control_dt"], ROOT / "results" / "traffic_race.gif")
+        viewer.race_gif(load_track(cfg["track"]), dict(np.load(first_race / "eval_race.npz")),
+                        ROOT / "results" / "traffic_race.gif")
     print(text + "\n(results/traffic.md, results/traffic.png)")
 
 

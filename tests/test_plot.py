@@ -18,6 +18,7 @@ from matplotlib.colors import to_rgba
 from PIL import Image
 
 import plot
+import viewer
 from torcs_env import Track
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,10 +195,12 @@ def test_a_committed_folder_is_drawn_into_runs_plots(tmp_path, monkeypatch, caps
     assert {p.name: p.stat().st_mtime_ns for p in committed.iterdir()} == before
     drawn = tmp_path / "runs" / "plots" / "seed7"
     assert {p.name for p in drawn.iterdir()} == {"fig3_track.png", "fig4_overtake.png",
-                                                 "fig5_training.png", "race.gif"}
-    assert Image.open(drawn / "race.gif").n_frames == len(range(0, RACE_STEPS, 5))
+                                                 "fig5_training.png"}
     out = capsys.readouterr().out
     assert "in all: 2;" in out and "after our first lap: 1;" in out
+    viewer.main([str(committed)])                       # the race as a GIF, beside them
+    assert Image.open(drawn / "race.gif").n_frames == len(range(0, RACE_STEPS, 5))
+    assert {p.name: p.stat().st_mtime_ns for p in committed.iterdir()} == before
 
 
 def test_a_run_under_runs_is_drawn_into_itself_and_out_wins(tmp_path, monkeypatch):
