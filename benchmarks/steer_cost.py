@@ -9,8 +9,8 @@ final evaluation (2 greedy laps alone from the line, then the race from 5th), an
 --torcs, that actor's greedy races alone in real TORCS (benchmarks/real_torcs.py --actors
 --repeats 5: 2 laps from the grid, stopped where a TorcsEnv episode would end, race k with
 every steer nudged by k millionths, since TORCS's course is chaotic; cached in
-runs/real_torcs/actors.json, which a run without --torcs reads). Writes
-results/steer_cost.md.
+runs/real_torcs/actors.json and, without the samples, in results/steer_cost.json, which a
+run without --torcs reads). Writes results/steer_cost.md.
 """
 import argparse
 import csv
@@ -25,7 +25,7 @@ import real_torcs  # noqa: E402
 from ddpg import DDPG  # noqa: E402
 from train_seeds import markdown  # noqa: E402
 
-REPORT = ROOT / "results" / "steer_cost.md"
+REPORT, SUMMARY = ROOT / "results" / "steer_cost.md", ROOT / "results" / "steer_cost.json"
 
 
 def ended(m):
@@ -50,11 +50,14 @@ def sim_row(run):
 
 
 def torcs_results(out, repeats):
-    """{actor's weights digest: its real-TORCS races} from real_torcs.py's cache."""
+    """{actor's weights digest: its real-TORCS races}: real_torcs.py's cache (runs/), else the
+    committed summary (results/steer_cost.json, the races without their samples)."""
     path = out / "actors.json"
     saved = json.loads(path.read_text()) if path.exists() else {}
-    return {row["weights"]: row["TORCS"] for row in saved.values()
-            if row["laps"] == 2 and len(row["TORCS"]) == repeats}
+    found = {row["weights"]: [{k: v for k, v in r.items() if k != "samples"} for r in row["TORCS"]]
+             for row in saved.values() if row["laps"] == 2 and len(row["TORCS"]) == repeats}
+    committed = json.loads(SUMMARY.read_text()) if SUMMARY.exists() else {}
+    return {**{k: v for k, v in committed.items() if len(v) == repeats}, **found}
 
 
 def digest(actor):
@@ -88,6 +91,8 @@ def main(argv=None):
         if todo:
             real_torcs.evaluate_actors(todo, 2, torcs, a.out, a.repeats)
     measured = torcs_results(a.out, a.repeats)
+    SUMMARY.write_text(json.dumps({d: measured[d] for d in map(digest, actors) if d in measured},
+                                  indent=1))
     rows = []
     for run, actor in sorted(zip(a.runs, actors), key=lambda x: sim_row(x[0])["kappa"]):
         races = measured.get(digest(actor))
