@@ -31,8 +31,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 CONFIG_KEYS = ("track", "control_dt", "overtake_hold_s", "seed")   # all the figures need
 OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.6"
 CORNER_RADIUS_M = 100.0  # corners: arcs tighter than this (Aalborg's are 12-67 m, its bends 123+)
-BEFORE_M, AFTER_M = 60.0, 100.0  # "before a corner": its last 60 m; "after": 100 m past its exit
-PANELS = (("mean_speed_kmh", "(top) mean speed (km/h)"), ("mean_step_reward", "reward per step"),
+BEFORE_M, AFTER_M = 60.0, 100.0  # "before a corner": the 60 m to its entry; "after": past its exit
+PANELS = (("mean_speed_kmh", "(top) mean speed (km/h)"),
+          ("mean_step_reward", "reward per step (eq. 10 - kappa Vx|steer|)"),
           ("distance_m", "(mid) total distance (m)"), ("total_reward", "total reward"),
           ("var_dist_from_center_m2", "(bottom) var. dist. from centre (m$^2$)"),
           ("steps", "episode length (steps)"))        # Figure 5, row by row

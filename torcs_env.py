@@ -7,7 +7,7 @@
   SCR's conventions (rangefinder angles clockwise; trackPos and steering +1 to the left).
 - Opponents (§4.2's "9 other competitors"): TORCS's grid, computer-driven cars, contact.
 - TorcsEnv (gymnasium): train mode alone, compete mode among the opponents (start_position 5:
-  §4.2 sets ours 5th), eq. 10's reward (reward.py); registered as TorcsAalborg-v0.
+  §4.2 sets ours 5th), eq. 10 plus a steering cost (reward.py); registered as TorcsAalborg-v0.
 """
 import bisect
 import functools
@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-import reward as eq10
+import reward
 
 # ---- Track: TORCS's segment table, the centreline and edges it builds, queries on them -------
 class Segment(NamedTuple):
@@ -253,7 +253,7 @@ class Track:
                 if abs(d) <= self.width:
                     return i, min(max(t, 0.0), 1.0), d
                 break
-            if t != t:
+            if math.isnan(t):
                 break
             # on to the piece holding the arc length these coordinates point to (or the next)
             j = bisect.bisect_right(self._s_list, (self._s_list[i] + t * self._ds[i])
@@ -964,12 +964,12 @@ class TorcsEnv(gym.Env):
     | 28 | rpm | 10 x engine rad/s (SCR's) | / 10000 |
 
     ## Reward
-    Eq. 10 (reward.py; ``reward_kwargs`` alpha, beta, gamma, literal_sin, and kappa, a cost of
-    steering at speed, 0 by default), Vx = speedX in m/s; terms in ``info["reward_terms"]``.
+    Eq. 10 plus -kappa Vx |steer| (reward.py; ``reward_kwargs`` alpha, beta, gamma, literal_sin,
+    kappa: 0 here, 0.2 in train.py), Vx = speedX in m/s; terms in ``info["reward_terms"]``.
 
     ## Episode end
     terminated: ``off_track`` (|trackPos| > 1), ``backwards`` (cos(angle) < 0), ``no_progress``
-    (under ``no_progress_kmh`` along the track on average over ``no_progress_window_s``).
+    (under ``no_progress_kmh`` along the track over ``no_progress_window_s``; not the paper's).
     truncated: ``max_laps``, ``max_steps`` (60000, the paper's). ``info["end_reason"]`` says.
 
     ## Start and info
@@ -1099,7 +1099,7 @@ class TorcsEnv(gym.Env):
         self._time, self._steps = self._time + self.control_dt, self._steps + 1
         self._follow_cars()
         obs, info = self._observe(controls[0][0], controls[0][2], grip_use)   # observe,
-        r = float(eq10.total(info["reward_terms"]))                          # reward,
+        r = float(reward.total(info["reward_terms"]))                        # reward,
         terminated, truncated = self._episode_end(info)                      # the end
         return obs, r, terminated, truncated, info
 
@@ -1194,7 +1194,7 @@ class TorcsEnv(gym.Env):
                 "racePos": 1 + int(np.sum(self._race[1:] > self._race[0])),
                 "opponents": sensor, "damage": float(self._damage[0]),
                 "pose": (float(x), float(y), float(_wrap(yaw))),
-                "reward_terms": eq10.reward_terms(speed_x, angle, track_pos, steer,
+                "reward_terms": reward.reward_terms(speed_x, angle, track_pos, steer,
                                                   **self.reward_kwargs), "grip_use": grip_use}
         if self.n_opponents:
             info.update(opponent_poses=np.column_stack((poses[1:, :2], _wrap(poses[1:, 2]))),

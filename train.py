@@ -5,8 +5,8 @@
     python train.py --eval results/actor_aalborg.pt --mode compete   # evaluate only
 
 §4.1's hyperparameters are ddpg.DDPGConfig's defaults. The best actor is chosen on greedy laps
-from three points round the track, drives the final evaluation (from the line: two laps alone,
-then the race) does not use. A run folder holds config.json, episodes.csv, evals.csv (the
+from three points round the track; the final evaluation drives it from the line: two laps
+alone, then the race. A run folder holds config.json, episodes.csv, evals.csv (the
 selection drives), checkpoint.pt and trainer_state.json (for --resume), actor_best.pt,
 actor_last.pt and at the end summary.json, summary.txt, eval_alone.npz and eval_race.npz.
 """
@@ -97,7 +97,8 @@ def save(path, obj, columns=None):
     buf = io.BytesIO() if path.suffix == ".npz" else io.StringIO()
     if path.suffix == ".csv":
         writer = csv.DictWriter(buf, columns, extrasaction="ignore", lineterminator="\n")
-        writer.writeheader(), writer.writerows(obj)
+        writer.writeheader()
+        writer.writerows(obj)
     elif path.suffix == ".npz":
         np.savez_compressed(buf, **obj)
     elif path.suffix == ".json":
@@ -160,7 +161,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
             # is no terminal state: the TD target must still bootstrap from next_obs there.
             agent.buffer.add(obs, action, r, next_obs, terminated)
             if len(agent.buffer) >= agent.config.batch_size:
-                for _ in range(updates_per_step):
+                for _ in range(updates_per_step):                   # deviation 4: 3, not 1
                     losses.append(agent.update(agent.buffer.sample(agent.config.batch_size)))
         obs, ret = next_obs, ret + r
         rec["action"].append(action)
@@ -413,7 +414,8 @@ def new_run_dir(cfg, run_dir):
 
 def evaluate_actor(cfg, agent, envs, actor, run_dir, n_eval):
     """--eval: the actor's drives on grids cfg.seed, ..., + n_eval - 1 (several: a folder each)."""
-    for i, c in enumerate(dataclasses.replace(cfg, seed=cfg.seed + i) for i in range(n_eval)):
+    for i in range(n_eval):
+        c = dataclasses.replace(cfg, seed=cfg.seed + i)
         out = run_dir / f"eval{i}" if n_eval > 1 else run_dir
         out.mkdir(parents=True, exist_ok=True)
         save(out / "config.json", dataclasses.asdict(c))
