@@ -325,30 +325,23 @@ def load_track(spec):
     return Track.aalborg() if spec == "aalborg" else Track.from_torcs_xml(spec)
 
 # ---- Car: TORCS's car1-trb1 as a kinematic bicycle with a friction-ellipse grip limit ---------
-# car1-trb1 (SCR's car) as the reference's TORCS build has it (vtorcs-RL-color: ../shared/
-# torcs-tracks/car1-trb1.vtorcs.xml; comments name its sections). CALIBRATED: fitted to that
-# TORCS's own launches, stops and corners by python benchmarks/real_torcs.py --torcs PREFIX.
+# car1-trb1 (SCR's car) as the reference's TORCS build has it (its car1-trb1.xml; comments name
+# its sections). CALIBRATED: fitted to that TORCS by benchmarks/real_torcs.py (its report says how).
 CAR_LENGTH, CAR_WIDTH = 4.52, 1.94          # Car: body length, width (m)
 MASS = 1150.0                               # Car: mass (kg), fuel included
 CG_TO_FRONT, CG_TO_REAR = 1.22, 1.42        # Front/Rear Axle: xpos (m from the CG)
 WHEELBASE = CG_TO_FRONT + CG_TO_REAR        # 2.64 m
 STEER_LOCK = math.radians(21.0)             # Steer: steer lock
 STEER_SPEED = math.radians(360.0)           # Steer: max steer speed (rad/s; steer.cpp's limit)
-# The grip is an ellipse in g x (1 + downforce / weight), along the heading (braking) and across
-# it (cornering); TORCS's mu x the surface's friction (aalborg.xml, asphalt-aa-bw1: 1.2) is 1.92.
-GRIP_ALONG, GRIP_ACROSS = 2.9, 1.6  # CALIBRATED (stops, corners, step steers): the peaks
-SLIDING_GRIP = 0.8       # CALIBRATED (alike): kept past the ellipse (Wheels: dynamic friction)
-GRIP_SPINNING = 1.7      # CALIBRATED (launches): a spinning tyre's drive (80% x 1.92 is 1.54)
-# CALIBRATED (step steers of 0.1 to full lock at 45-120 km/h, six pedal settings), car_advance's
-# step 3: the heading turns at u tan(delta) / effective_wheelbase (understeer, more under power:
-# the Rear Differential's limited slip), at most the front tyres' YAW_LIMIT_RAD_S / (1 +
-# YAW_LIMIT_POWER_S_PER_M accel u), lost braking as 1 - (brake / lock)^2 (lock: FRONT_LOCK_BRAKE,
-# less under throttle). The rear slips outward at REAR_SLIP_S2 r u^2 (m/s, r the yaw rate; lag
-# REAR_SLIP_LAG_S): above 27 m/s the CG's speedY points out of the turn, as TORCS's.
-UNDERSTEER_MS, POWER_UNDERSTEER = 90.0, 1.7
-YAW_LIMIT_RAD_S, YAW_LIMIT_POWER_S_PER_M = 1.3, 0.03
-FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6
-REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.05
+# The grip: an ellipse in g x (1 + downforce / weight), along the heading and across it
+GRIP_ALONG, GRIP_ACROSS = 2.9, 1.6  # CALIBRATED on stops, corners and step steers (TORCS mu: 1.92)
+SLIDING_GRIP = 0.8       # CALIBRATED on the same: the share kept past the ellipse
+GRIP_SPINNING = 1.7      # CALIBRATED on launches: a spinning tyre's drive
+# The turn (car_advance's step 3): u tan(delta) / effective_wheelbase, capped by yaw_limit
+UNDERSTEER_MS, POWER_UNDERSTEER = 90.0, 1.7             # CALIBRATED on step steers
+YAW_LIMIT_RAD_S, YAW_LIMIT_POWER_S_PER_M = 1.3, 0.03    # CALIBRATED on step steers
+FRONT_LOCK_BRAKE, FRONT_LOCK_BRAKE_AT_FULL_THROTTLE = 1.0, 0.6   # CALIBRATED on braked steers
+REAR_SLIP_S2, REAR_SLIP_LAG_S = 0.002, 0.05   # CALIBRATED on fast steers: rear slip r u^2 s^2
 WHEEL_RADIUS_FRONT = 0.5 * 18 * 0.0254 + 0.255 * 0.40     # 18" rim + 255/40 tyre: 0.331 m
 WHEEL_RADIUS_REAR = 0.5 * 18 * 0.0254 + 0.330 * 0.30      # 18" rim + 330/30 tyre: 0.328 m
 WHEEL_Y_FRONT, WHEEL_Y_REAR = 0.84, 0.80    # Wheels: ypos (half tracks, m)
@@ -365,16 +358,14 @@ UPSHIFT_MS = tuple(v / 3.6 for v in (0, 50, 80, 110, 140, 170, math.inf))
 DOWNSHIFT_MS = tuple(v / 3.6 for v in (0, -math.inf, 40, 70, 100, 130, 160))
 LAUNCH_RPM = 4000.0      # in first gear the clutch slips, engine at IDLE + accel (LAUNCH - IDLE)
 SHIFT_S = 0.15                              # Gearbox: shift time, without drive
-# Brakes: pressure x piston area x pad mu x disc radius (54% of 29 MPa to the 380 mm front discs,
-# the rest to the 330 mm rear) ask about 43 m/s^2, far past the tyres: full brake is grip-limited
-# (no ABS), and where the pedal's torque passes the grip along the wheels lock (wheelSpinVel 0).
-BRAKE_DECEL = 35.0       # CALIBRATED (brakes of 0.1-0.5 from 60, 100 km/h; the lock programs)
+# Brakes: the pedal's torque (pressure x piston area x pad mu x disc radius) asks 43 m/s^2, past
+# the tyres: full brake is grip-limited (no ABS); past the grip along, the wheels lock.
+BRAKE_DECEL = 35.0       # CALIBRATED on brakes of 0.1-0.5 from 60 and 100 km/h
 BRAKE_TORQUE_DECEL = 43.0     # the pedal's full torque, as a deceleration (m/s^2; no ABS)
-# CALIBRATED (the brake alone from 60, 90, 150 km/h): short of the lock a braked wheel turns
-# slower than it rolls by the slip ratio BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the pedal's
-# torque over the grip along; the rear ones slip REAR_BRAKE_SLIP of that.
-BRAKE_SLIP, REAR_BRAKE_SLIP = 0.08, 0.33
-ENGINE_BRAKE_NM = 34.0     # CALIBRATED (coast-down): engine drag torque at REV_MAX, pedal up
+# a braked wheel turns slower than it rolls by BRAKE_SLIP x / (1 - x + BRAKE_SLIP x), x the
+# pedal's torque over the grip along (the rear: REAR_BRAKE_SLIP of that)
+BRAKE_SLIP, REAR_BRAKE_SLIP = 0.08, 0.33       # CALIBRATED on the brake alone from 60-150 km/h
+ENGINE_BRAKE_NM = 34.0     # CALIBRATED on coast-downs: engine drag torque at REV_MAX
 # Aerodynamics as simuv2 computes it, per (m/s)^2: drag 0.645 Cx A of the body (Cx 0.345, A
 # 1.92 m^2) plus the wings' 1.23 area sin(angle) (0.25 m^2 at 6 deg, 0.7 m^2 at 14 deg); lift
 # 0.69 + 0.70 times the ground effect at the static ride heights (about 1.41) + 4 x the wings'.
@@ -598,9 +589,7 @@ class DriverSkill(NamedTuple):
     reaction_s: float
     lane: int
 
-# Lap times alone on Aalborg (benchmarks/opponents.py) 83-112 s, against TORCS's robots with this
-# car on real TORCS's Aalborg, 83-92 s (benchmarks/real_torcs.py): the pro and semi-pro keep to
-# the racing line as fast as bt and berniw; the three slower levels, off it, are slower than ours.
+# Their laps alone on Aalborg: 83-112 s (benchmarks/opponents.py); TORCS's robots': 83-92 s.
 SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("pro", 1.00, 0.90, 330.0, 0.30, 2),
     DriverSkill("semi-pro", 0.80, 0.70, 250.0, 0.40, 2),
@@ -609,15 +598,14 @@ SKILLS = (   # name, grip, brake, top km/h, reaction s, lane
     DriverSkill("novice", 0.42, 0.40, 150.0, 0.80, 3))
 SKILL_NAMES = tuple(skill.name for skill in SKILLS)
 # §4.2's field: its car "easily" overtook its 9 TORCS robots and led after one or two laps, so
-# they were slower than it; the three levels slower than our actors stand in for them.
+# they were slower than it: the three slowest levels stand in for them.
 PAPER_FIELD = ("amateur",) * 3 + ("rookie",) * 3 + ("novice",) * 3
 # A driver's lanes: that share of the way from the racing line (0) to the right (-) or left (+) edge
 LANE_SHARES = (-1.0, -0.5, 0.0, 0.5, 1.0)
 N_LANES = len(LANE_SHARES)
 LANE_EDGE_M = 1.4            # the outer lanes' distance from the edges: a half width + 0.43 m
-# The racing line is solved on points LINE_DS m apart in LINE_ITERATIONS: from the axis they stop
-# short of the minimum along gentle bends, where many lines bend alike (with 20000 the line moves
-# up to 3 m on Aalborg's long right-hander, the pro's lap by 0.05 s).
+# The racing line: points LINE_DS m apart, LINE_ITERATIONS steps from the axis (on gentle bends,
+# where many lines bend alike, short of the exact minimum)
 LINE_DS, LINE_ITERATIONS = 2.0, 3000
 PROFILE_DS = 1.0             # m, resolution of the speed profiles
 PROFILE_AHEAD_M = 5.0        # m: a bin's corner speed is for the tightest curve this far on
