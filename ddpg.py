@@ -201,10 +201,13 @@ class DDPG:
         # likelihood to differentiate; the gradient reaches theta through Q and a = mu(s).
         # The mean over buffer states (s ~ p^beta, no importance weights) of -Q(s, mu(s)):
         # autograd gives -mean grad_theta mu(s) grad_a Q(s, a)|a=mu(s), the sample form.
+        # Q is held fixed for the actor's step: no gradient for w, a fifth of an update's time
+        self.critic.requires_grad_(False)
         mu = self.actor(s)
         actor_loss = -self.critic(s, mu).mean()  # eqs. 3-4
+        self.critic.requires_grad_(True)
         self.actor_optim.zero_grad()
-        actor_loss.backward()  # also fills the critic's .grad, which eq. 6 zeroes before use
+        actor_loss.backward()
         self.actor_optim.step()  # eq. 7: descending -Q climbs Q
         with torch.no_grad():  # p_targ.lerp_(p, tau) = tau p + (1 - tau) p_targ, in place
             for theta_targ, theta in zip(self.actor_target.parameters(), self.actor.parameters()):
