@@ -134,12 +134,12 @@ class DDPG:
     started from their own random weights), the replay buffer and the exploration noise.
     The action space is Figure 2's: the first action in [-1, 1], the others in [0, 1]."""
     def __init__(self, obs_dim, action_space, config=None, **overrides):
-        cfg = self.config = replace(config or DDPGConfig(), **overrides)  # checks them again
+        cfg = self.config = replace(config or DDPGConfig(), **overrides)  # __post_init__ checks
         self.obs_dim, self.action_space = int(obs_dim), action_space
         self.low = action_space.low.astype(np.float64).ravel()
         self.high = action_space.high.astype(np.float64).ravel()
-        figure2 = np.r_[-1.0, np.zeros(self.low.size - 1)], np.ones(self.low.size)
-        if not (np.array_equal(self.low, figure2[0]) and np.array_equal(self.high, figure2[1])):
+        heads_low, heads_high = np.r_[-1.0, np.zeros(self.low.size - 1)], np.ones(self.low.size)
+        if not (np.array_equal(self.low, heads_low) and np.array_equal(self.high, heads_high)):
             raise ValueError(f"DDPG: the actions must be in [-1, 1], then [0, 1] (Figure 2's "
                              f"heads), got low {self.low}, high {self.high}; rescale them first "
                              f"(gymnasium.wrappers.RescaleAction)")

@@ -121,9 +121,9 @@ def make_envs(cfg, track):
     """The environments a run drives: "train", "select" (a lap each, in the training's mode),
     "alone" and "race" (the final evaluation)."""
     def env(mode, max_steps, max_laps):
-        field = {"opponent_skills": tuple(cfg.opponents)} if mode == "compete" else {}
+        race_field = {"opponent_skills": tuple(cfg.opponents)} if mode == "compete" else {}
         return TorcsEnv(track=track, mode=mode, control_dt=cfg.control_dt, max_steps=max_steps,
-                        max_laps=max_laps, reward_kwargs={"kappa": cfg.steer_cost}, **field)
+                        max_laps=max_laps, reward_kwargs={"kappa": cfg.steer_cost}, **race_field)
     return {"train": env(cfg.mode, cfg.max_episode_steps, cfg.max_episode_laps),
             "select": env(cfg.mode, cfg.eval_max_steps, 1),
             "alone": env("train", cfg.eval_max_steps, cfg.eval_laps),
@@ -154,7 +154,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
     rec = {k: [] for k in ("action",) + RECORDED}
     ret, losses = 0.0, []
     while len(rec["action"]) != max_steps:
-        action = agent.act(obs, explore=updates_per_step > 0)
+        action = agent.act(obs, explore=updates_per_step > 0)      # training explores
         next_obs, r, terminated, truncated, info = env.step(action)
         if updates_per_step:
             # PITFALL: store `terminated`, never `terminated or truncated`. A step or lap limit
@@ -172,6 +172,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
             break
     rec = {k: np.asarray(v) for k, v in rec.items() if v}
     steps = len(rec["action"])
+    # "step_budget": the run's total_steps, not the environment, ended the episode
     metrics = {"steps": steps, "total_reward": ret, "mean_step_reward": ret / steps,
                "mean_speed_kmh": rec["speedX"].mean(), "distance_m": info["distRaced"],
                "var_dist_from_center_m2": np.var(rec["trackPos"] * env.unwrapped.track.width / 2),
