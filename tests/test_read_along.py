@@ -116,3 +116,7 @@ def test_layers_use_the_core_through_public_names():
             if isinstance(node, ast.ImportFrom) and node.module in core:
                 private = [a.name for a in node.names if a.name.startswith("_")]
                 assert not private, f"{path.name} imports {private} from {node.module}"
+
+
+def test_the_readme_stays_within_25000_characters():
+    assert len((ROOT / "README.md").read_text()) <= 25_000
