@@ -173,16 +173,16 @@ class Track:
         self.name, self.width, self.segments = name, float(width), tuple(segments)
         _check(self.segments and self.width > 0,
                f"{where}: no segments, or width {width} is not > 0")
-        lengths, kappas = [], []              # chords of the constant-radius pieces
-        for length, kappa in (p for seg in self.segments for p in seg.pieces()):
-            n = 1 if kappa == 0 else max(1, math.ceil(abs(kappa) * length / math.radians(
+        lengths, curvs = [], []              # chords of the constant-radius pieces
+        for length, curv in (p for seg in self.segments for p in seg.pieces()):
+            n = 1 if curv == 0 else max(1, math.ceil(abs(curv) * length / math.radians(
                 MAX_CHORD_DEG) - 1e-9), math.ceil(length / MAX_CHORD_M - 1e-9))
             lengths += [length / n] * n
-            kappas += [kappa] * n
-        ds, kappa = np.array(lengths), np.array(kappas)
-        heading = np.concatenate(([0.0], np.cumsum(kappa * ds)))     # unwrapped, at vertices
+            curvs += [curv] * n
+        ds, curv = np.array(lengths), np.array(curvs)
+        heading = np.concatenate(([0.0], np.cumsum(curv * ds)))     # unwrapped, at vertices
         mid = 0.5 * (heading[:-1] + heading[1:])
-        chord = ds * np.sinc(kappa * ds / (2.0 * np.pi))    # of an arc: 2 R sin(turn / 2)
+        chord = ds * np.sinc(curv * ds / (2.0 * np.pi))    # of an arc: 2 R sin(turn / 2)
         xy = np.concatenate(([[0.0, 0.0]], np.cumsum(
             chord[:, None] * np.column_stack((np.cos(mid), np.sin(mid))), axis=0)))
         s = np.concatenate(([0.0], np.cumsum(ds)))
@@ -195,11 +195,11 @@ class Track:
         xy -= (s / self.length)[:, None] * xy[-1]
         heading -= s / self.length * turn_error
         normal = np.column_stack((-np.sin(heading), np.cos(heading)))
-        self.min_radius = 1.0 / max(np.abs(kappa).max(), 1e-12)
+        self.min_radius = 1.0 / max(np.abs(curv).max(), 1e-12)
         if 0.5 * self.width >= self.min_radius:
             raise ValueError(f"{where}: half the width ({0.5 * self.width} m) is not less than "
                              f"the tightest radius ({self.min_radius:.2f} m): the edges fold")
-        self.s, self.curvature = s[:-1], kappa
+        self.s, self.curvature = s[:-1], curv
         self.centerline, self.heading = xy[:-1], _wrap(heading[:-1])
         self.left = self.centerline + 0.5 * self.width * normal[:-1]
         self.right = self.centerline - 0.5 * self.width * normal[:-1]
@@ -672,7 +672,7 @@ def racing_line(track):
 def speed_profiles(track):
     """(lane offsets, lane curvatures (lanes, bins), speeds (m/s; levels, lanes, bins)) every
     PROFILE_DS m. A bin's speed is for the tightest curve within PROFILE_AHEAD_M (grip mu (g + D
-    v^2) = v^2 |kappa|, D the downforce; at most full_lock_speed and the top speed), lowered to
+    v^2) = v^2 |curv|, D the downforce; at most full_lock_speed and the top speed), lowered to
     what braking reaches by the next bin (a backward pass, twice round)."""
     half = lane_half_span(track)
     s_line, line = racing_line(track)
@@ -682,16 +682,16 @@ def speed_profiles(track):
     step = np.hypot(step_x, step_y)                            # lane length to the next point
     turn = _wrap(np.arctan2(step_y, step_x) - np.arctan2(np.roll(step_y, 1, axis=1),
                                                          np.roll(step_x, 1, axis=1)))
-    kappa_nodes = turn / (0.5 * (step + np.roll(step, 1, axis=1)))   # the lane's turn per metre
+    curv_nodes = turn / (0.5 * (step + np.roll(step, 1, axis=1)))   # the lane's turn per metre
     n = int(math.ceil(track.length / PROFILE_DS))
     s = np.arange(n) * PROFILE_DS
 
     def at_bins(values, where):                                # per lane, interpolated to s
         return np.array([np.interp(where, s_line, v, period=track.length) for v in values])
     lanes = (1.0 - np.abs(share)) * at_bins([line], s) + share * half
-    curvature = at_bins(kappa_nodes, s)
+    curvature = at_bins(curv_nodes, s)
     window = np.arange(0.0, PROFILE_AHEAD_M + PROFILE_DS, PROFILE_DS)
-    tightest = np.abs(np.stack([at_bins(kappa_nodes, s + w) for w in window])).max(axis=0)
+    tightest = np.abs(np.stack([at_bins(curv_nodes, s + w) for w in window])).max(axis=0)
     length = at_bins(step / (track.length / len(s_line)), s) * PROFILE_DS   # lane m per bin
     grip = np.array([k.grip for k in SKILLS])[:, None, None] * GRIP_ACROSS
     with np.errstate(divide="ignore"):
@@ -753,7 +753,7 @@ class ScriptedDrivers:
         s, offset, track heading, speed along and half extent across the track, rear poses."""
         # D drivers (cars 1..), N cars: *_me are the drivers' own (D,), ahead (D, N) how far each
         # car is ahead of each driver. The steps: 1. lane, in_path (_choose_lane); 2. v_safe,
-        # lead, v_target; 4. held, escape (v_target, steer); 3. accel, brake, kappa, steer.
+        # lead, v_target; 4. held, escape (v_target, steer); 3. accel, brake, curv, steer.
         rows, length = np.arange(len(s) - 1), self.track.length
         s_me, d_me, v_me = s[1:], offset[1:], v_along[1:]
         ahead = (s - s_me[:, None] + 0.5 * length) % length - 0.5 * length        # (D, N)
@@ -805,18 +805,18 @@ class ScriptedDrivers:
         accel = np.clip((v_target - v_me) * THROTTLE_GAIN, 0.0, 1.0)
         brake = np.clip((v_me - v_target) / (self.control_dt * BRAKE_DECEL), 0.0, 1.0)
         # braking no harder than leaves the front tyres the lane's turn (as its profile plans)
-        kappa_lane = self.curvature[lane, self._bins(s_me)]
-        brake = np.minimum(brake, turn_keeping_brake(v_me, kappa_lane, accel))
+        curv_lane = self.curvature[lane, self._bins(s_me)]
+        brake = np.minimum(brake, turn_keeping_brake(v_me, curv_lane, accel))
         # and turning no tighter than its share of the grip ellipse leaves beside that braking
         weight = G + DOWNFORCE_PER_MASS * v_me ** 2
         brake_share = np.minimum(brake * BRAKE_DECEL / (GRIP_ALONG * weight), 1.0)
-        kappa_grip = (self.grip * GRIP_ACROSS * weight * np.sqrt(1.0 - brake_share ** 2)
+        curv_grip = (self.grip * GRIP_ACROSS * weight * np.sqrt(1.0 - brake_share ** 2)
                       / np.maximum(v_me, CREEP_MS) ** 2)
-        kappa = np.clip(2.0 * left / (fwd * fwd + left * left), -kappa_grip, kappa_grip)
+        curv = np.clip(2.0 * left / (fwd * fwd + left * left), -curv_grip, curv_grip)
         # steering through the front tyres' limit (inverted) and the understeer
         r_max = np.maximum(yaw_limit(accel, brake, v_me), 1e-6)
-        share = np.minimum(np.abs(v_me * kappa) / r_max, MAX_TURN_SHARE)
-        steer = np.arctan(kappa * effective_wheelbase(v_me, accel) / np.sqrt(1.0 - share ** 2))
+        share = np.minimum(np.abs(v_me * curv) / r_max, MAX_TURN_SHARE)
+        steer = np.arctan(curv * effective_wheelbase(v_me, accel) / np.sqrt(1.0 - share ** 2))
         steer = np.where(escape, side * (turned < ESCAPE_TURN), steer / STEER_LOCK)
         return np.clip(steer, -1.0, 1.0), accel, brake
 
