@@ -46,12 +46,12 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Q_w(s, a), Figure 2b: obs -> 300 ReLU -> 600 linear; action -> 600 linear; their sum
     (the merge layer: the action enters at the second hidden layer) -> 600 ReLU -> one Q.
-    One scalar, as in eqs. 3-7 (the reference's critic printed one per action dimension)."""
+    One scalar, as in eqs. 3-7 (the reference's critic output one per action dimension)."""
     def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600):
         super().__init__()
         self.state_in = nn.Linear(obs_dim, hidden1)
         self.state_to_merge = nn.Linear(hidden1, hidden2)
-        self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # 2 summed biases are 1
+        self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # the state's bias serves
         self.merged = nn.Linear(hidden2, hidden2)
         self.q_out = nn.Linear(hidden2, 1)
 
@@ -219,9 +219,10 @@ class DDPG:
                 "q_mean": Q.mean().item(), "td_error_abs_mean": delta.abs().mean().item()}
 
     # -------------------------------------------------------------- checkpoints -------------
-    CHECKPOINT, ACTOR_FILE = "ddpg-checkpoint-v2", "ddpg-actor-v2"  # the two formats, with
+    # The two file formats (v2: the layout of these state_dicts), and the state_dicts each holds
+    CHECKPOINT, ACTOR_FILE = "ddpg-checkpoint-v2", "ddpg-actor-v2"
     PARTS = {CHECKPOINT: ("actor", "critic", "actor_target", "critic_target", "actor_optim",
-                          "critic_optim"), ACTOR_FILE: ("actor",)}  # the state_dicts they hold
+                          "critic_optim"), ACTOR_FILE: ("actor",)}
 
     def save(self, path):
         """Everything an exact resume needs, the replay buffer's rows included."""

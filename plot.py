@@ -1,8 +1,8 @@
 """§4.2's figures, drawn from train.py's run folders, and the measured checks of its claims.
 
 python plot.py [RUN_DIR ...] [--out DIR]; RUN_DIR: the newest runs/*/, else results/seed*; Figure
-5 draws each, the rest the first. Into RUN_DIR if under runs/, else into runs/plots/<its name>/
-(committed files stay as committed), or into --out DIR, it writes:
+5 overlays every run, Figures 3 and 4 draw the first. Into RUN_DIR if under runs/, else into
+runs/plots/<its name>/ (committed files stay as committed), or into --out DIR, it writes:
     fig3_track.png     Figure 3 (ours; the paper's is four screenshots): the fastest greedy lap
                        coloured by speed on the map; its speed and pedals against the corners
     fig4_overtake.png  Figure 4: 12 frames of our car (blue) passing a competitor (orange)

@@ -138,9 +138,9 @@ def training_start(cfg, track, episode):
     """Training episode k's reset seed and options: a random point and speed (deviation 3), or
     None, the line at rest (--fixed-start, and compete mode's grid)."""
     seed = episode_seed(cfg.seed, episode)
-    u = np.random.default_rng(seed).uniform(size=2)
     if cfg.fixed_start or cfg.mode != "train":
         return seed, None
+    u = np.random.default_rng(seed).uniform(size=2)
     return seed, {"start_s": u[0] * track.length, "start_speed_kmh": u[1] * cfg.start_kmh}
 
 # -------- §4.2 An episode: exploring or greedy ---------------------------------------------------
