@@ -420,21 +420,6 @@ def yaw_limit(accel, brake, u):
     unlocked = unlocked * (unlocked > 0.0)          # 0 past the lock (floats or arrays alike)
     return YAW_LIMIT_RAD_S * unlocked / (1.0 + YAW_LIMIT_POWER_S_PER_M * accel * u)
 
-def turn_keeping_brake(v, curvature, accel):
-    """The hardest brake leaving the front tyres the turn v curvature with TURN_MARGIN."""
-    turn_share = np.abs(v * curvature) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
-    return front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0)
-
-def full_lock_speed(curvature):
-    """The top speed (m/s) at which full lock, pedals up, turns on this curvature (an array):
-    v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r = v tan(lock) / effective_wheelbase,
-    is a quadratic in v^2 (0: even a crawl is too fast)."""
-    k_sq = (WHEELBASE / math.tan(STEER_LOCK)) ** 2
-    a, b = k_sq / UNDERSTEER_MS ** 4, 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
-    with np.errstate(divide="ignore"):
-        c = k_sq - 1.0 / np.square(curvature)
-    return np.sqrt(np.maximum(-b + np.sqrt(b * b - 4.0 * a * c), 0.0) / (2.0 * a))
-
 def car_advance(car, steer, accel, brake, dt, grip=1.0, rolling=ROLLING_RESISTANCE):
     """Advance ``car`` one substep of dt s: steer in [-1, 1] (+1 full left), accel and brake in
     [0, 1]; grip scales the tyres' mu (1 on tarmac), rolling is the surface's drag per weight.
@@ -630,6 +615,21 @@ _R, _A, _B = WHEELBASE / math.tan(STEER_LOCK), CG_TO_REAR + 0.5 * CAR_LENGTH, 0.
 _Q = np.radians(np.arange(0.0, 61.0))
 CORNER_AT_FULL_LOCK = ((_R + _B) * np.sin(_Q) + _A * (np.cos(_Q) - 1.0),
                        (_R + _B) * (1.0 - np.cos(_Q)) + _A * np.sin(_Q))
+
+def turn_keeping_brake(v, curvature, accel):
+    """The hardest brake leaving the front tyres the turn v curvature with TURN_MARGIN."""
+    turn_share = np.abs(v * curvature) / (TURN_MARGIN * YAW_LIMIT_RAD_S)
+    return front_lock_brake(accel) * np.maximum(1.0 - turn_share, 0.0)
+
+def full_lock_speed(curvature):
+    """The top speed (m/s) at which full lock, pedals up, turns on this curvature (an array):
+    v curvature = r / sqrt(1 + (r / YAW_LIMIT_RAD_S)^2), r = v tan(lock) / effective_wheelbase,
+    is a quadratic in v^2 (0: even a crawl is too fast)."""
+    k_sq = (WHEELBASE / math.tan(STEER_LOCK)) ** 2
+    a, b = k_sq / UNDERSTEER_MS ** 4, 2.0 * k_sq / UNDERSTEER_MS ** 2 + 1.0 / YAW_LIMIT_RAD_S ** 2
+    with np.errstate(divide="ignore"):
+        c = k_sq - 1.0 / np.square(curvature)
+    return np.sqrt(np.maximum(-b + np.sqrt(b * b - 4.0 * a * c), 0.0) / (2.0 * a))
 
 def default_field(n):
     """Skill names of n opponents spread over all five levels, fastest first."""
