@@ -28,9 +28,10 @@ STOCHASTIC_BRAKE = (0.2, 1.0, 0.10)     # the author's variant: the brake's (mu,
 
 # ------------------------------------------------------------- networks (Figure 2, §3.2) ----
 class Actor(nn.Module):
-    """mu_theta(s), Figure 2a: obs -> 300 ReLU -> 600 ReLU -> one z per action; steering (index
-    0) through tanh into [-1, 1], acceleration and brake (1, 2) through sigmoid into [0, 1]. The
-    order is the reference's; the paper lists acceleration, brake, steering."""
+    """mu_theta(s), Figure 2a (an empty image: the sizes are the reference's): obs -> 300 ReLU
+    -> 600 ReLU -> one z per action; steering (index 0) through tanh into [-1, 1], acceleration
+    and brake (1, 2) through sigmoid into [0, 1]. The order is the reference's; the paper lists
+    acceleration, brake, steering."""
     def __init__(self, obs_dim, act_dim, hidden1=300, hidden2=600, final_init_std=1e-4):
         super().__init__()
         self.net = nn.Sequential(nn.Linear(obs_dim, hidden1), nn.ReLU(),
@@ -51,7 +52,7 @@ class Critic(nn.Module):
         super().__init__()
         self.state_in = nn.Linear(obs_dim, hidden1)
         self.state_to_merge = nn.Linear(hidden1, hidden2)
-        self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # the state's bias serves
+        self.action_to_merge = nn.Linear(act_dim, hidden2, bias=False)  # one bias in the sum
         self.merged = nn.Linear(hidden2, hidden2)
         self.q_out = nn.Linear(hidden2, 1)
 
@@ -162,7 +163,7 @@ class DDPG:
         self.total_steps, self.updates = 0, 0  # total_steps: exploring steps, epsilon's clock
 
     @property
-    def epsilon(self):
+    def epsilon(self):  # the noise's scale, 1 -> 0 (the reference's; not in the paper)
         return max(0.0, 1.0 - self.total_steps / self.config.epsilon_decay_steps)
 
     def act(self, obs, explore=False):
@@ -201,7 +202,7 @@ class DDPG:
         # likelihood to differentiate; the gradient reaches theta through Q and a = mu(s).
         # The mean over buffer states (s ~ p^beta, no importance weights) of -Q(s, mu(s)):
         # autograd gives -mean grad_theta mu(s) grad_a Q(s, a)|a=mu(s), the sample form.
-        # Q is held fixed for the actor's step: no gradient for w, a fifth of an update's time
+        # Q is held fixed: the actor's step needs no gradient for w (a fifth of an update)
         self.critic.requires_grad_(False)
         mu = self.actor(s)
         actor_loss = -self.critic(s, mu).mean()  # eqs. 3-4

@@ -31,11 +31,11 @@ RESULTS = Path(__file__).resolve().parent / "results"
 CONFIG_KEYS = ("track", "control_dt", "overtake_hold_s", "seed")   # all the figures need
 OURS, PASSED, OTHERS = "tab:blue", "tab:orange", "0.6"
 CORNER_RADIUS_M = 100.0  # corners: arcs tighter than this (Aalborg's are 12-67 m, its bends 123+)
-BEFORE_M, AFTER_M = 60.0, 100.0  # "before a corner": the 60 m to its entry; "after": past its exit
+BEFORE_M, AFTER_M = 60.0, 100.0  # ours (§4.2 gives none): "before": to a corner's entry; "after"
 PANELS = (("mean_speed_kmh", "(top) mean speed (km/h)"),
           ("mean_step_reward", "reward per step (eq. 10 - kappa Vx|steer|)"),
           ("distance_m", "(mid) total distance (m)"), ("total_reward", "total reward"),
-          ("var_dist_from_center_m2", "(bottom) var. dist. from centre (m$^2$)"),
+          ("var_dist_from_center_m2", "(bottom) var. dist. from centre (m$^2$; the paper: m)"),
           ("steps", "episode length (steps)"))        # Figure 5, row by row
 
 # -------- Reading a run folder -------------------------------------------------------------------
@@ -182,8 +182,8 @@ def top_down(ax, track, poses, colors, centre, size_m):
     ax.set(xlim=(cx - half, cx + half), ylim=(cy - half, cy + half), xticks=[], yticks=[])
 
 def fig4_overtake(track, race, dt, hold_s, stride=2):
-    """12 frames, stride steps apart, around the last overtake that held (the first are mostly
-    passes off the grid); without one, the start."""
+    """12 frames, stride steps apart, around the last overtake that held, wherever it came (the
+    paper's follows an S-curve; the first are passes off the grid); without one, the start."""
     step, passed = race["overtakes"][-1] if len(race["overtakes"]) else (0, None)
     poses = np.concatenate([race["pose"][:, None], race["opponent_poses"]], axis=1)  # ours 1st
     colors = [OURS] + [PASSED if j == passed else OTHERS for j in range(poses.shape[1] - 1)]

@@ -30,7 +30,7 @@ from torcs_env import PAPER_FIELD, SKILL_NAMES, TorcsEnv, load_track
 
 RUNS = Path("runs")
 
-# -------- §4.1 Configuration ---------------------------------------------------------------------
+# -------- §4.1-4.2 The run's settings (§4.1's own: ddpg.DDPGConfig) -----------------------------
 @dataclass
 class TrainConfig:
     """Every setting of a run, written to config.json so that the run can be repeated. Each is
@@ -44,7 +44,7 @@ class TrainConfig:
     total_steps: int = 60_000       # the run's bound (§4.2's 60000 bounds an episode instead)
     max_episode_steps: int = 2_500  # an episode's bound: §4.2's 60000 steps are 3.3 h of driving
     max_episode_laps: int = 1       # ... and one lap (deviation 2)
-    fixed_start: bool = False       # True: on the line at rest, as the paper (deviation 3)
+    fixed_start: bool = False       # True: on the line at rest, the reference's (deviation 3)
     start_kmh: float = 100.0        # False: at a random point, at up to this speed
     steer_cost: float = 0.2         # kappa of reward.py's -kappa Vx |steer| (deviation 6)
     updates_per_step: int = 3       # DDPG updates per step: tau acts 3 times (deviation 4)
@@ -153,7 +153,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
     obs, info = env.reset(seed=seed, options=options)
     rec = {k: [] for k in ("action",) + RECORDED}
     ret, losses = 0.0, []
-    while len(rec["action"]) != max_steps:
+    while max_steps is None or len(rec["action"]) < max_steps:
         action = agent.act(obs, explore=updates_per_step > 0)      # training explores
         next_obs, r, terminated, truncated, info = env.step(action)
         if updates_per_step:
@@ -194,7 +194,7 @@ def select_best(agent, env, cfg, run_dir, state):
     drives = [run_episode(env, agent, episode_seed(cfg.seed, SELECT_EPISODE), {"start_s": s})[0]
               for s in starts]
     laps, collisions = sum(d["laps"] for d in drives), sum(d["collisions"] for d in drives)
-    faster = -cfg.control_dt * sum(d["steps"] for d in drives)
+    faster = -cfg.control_dt * sum(d["steps"] for d in drives)     # compared as lists: in order
     score = [laps, -collisions, faster if laps == len(drives) else sum(d["distance_m"]
                                                                        for d in drives)]
     best = state["best_score"] is None or score > state["best_score"]
@@ -261,7 +261,7 @@ def evaluate(cfg, agent, envs, run_dir, label, race=True):
     print(text, end="")
     return summary
 
-# -------- §4.2 The training loop: progress, Ctrl-C, resume ---------------------------------------
+# -------- §4.2 The training loop (its progress, Ctrl-C and resume are ours) ----------------------
 def run_done(cfg, episode, env_steps):
     return (episode >= cfg.episodes and env_steps >= cfg.min_steps) or env_steps >= cfg.total_steps
 
