@@ -157,7 +157,7 @@ class DDPG:
             self.critic = Critic(obs_dim, self.low.size, cfg.hidden1, cfg.hidden2).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        fused = self.device.type in ("cpu", "cuda", "mps", "xpu")  # one kernel per Adam step
+        fused = self.device.type in ("cpu", "cuda", "mps", "xpu")  # Adam, one kernel a step
         self.actor_optim = torch.optim.Adam(self.actor.parameters(), cfg.actor_lr, fused=fused)
         self.critic_optim = torch.optim.Adam(self.critic.parameters(), cfg.critic_lr, fused=fused)
         self.total_steps, self.updates = 0, 0  # total_steps: exploring steps, epsilon's clock
@@ -219,7 +219,7 @@ class DDPG:
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(),
                 "q_mean": Q.mean().item(), "td_error_abs_mean": delta.abs().mean().item()}
 
-    # -------------------------------------------------------------- checkpoints -------------
+    # ------------------------------------------ checkpoints (ours, not the paper's) -------------
     # The two file formats (v2: the layout of these state_dicts), and the state_dicts each holds
     CHECKPOINT, ACTOR_FILE = "ddpg-checkpoint-v2", "ddpg-actor-v2"
     PARTS = {CHECKPOINT: ("actor", "critic", "actor_target", "critic_target", "actor_optim",

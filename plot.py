@@ -89,8 +89,9 @@ def distance_since_last(s, marks, length):
 def fastest_lap(lap):
     """The finished lap (0: the first) of the fewest steps, None if none. lap[t] counts the laps
     done at step t: lap j is the steps where lap == j, the last value's a lap under way."""
-    finished = range(int(lap.max()))
-    return min(finished, key=lambda j: np.count_nonzero(lap == j)) if finished else None
+    if lap.max() < 1:
+        return None
+    return min(range(int(lap.max())), key=lambda j: np.count_nonzero(lap == j))
 
 def draw_track(ax, track):
     for edge in (track.left, track.right):
@@ -189,7 +190,8 @@ def fig4_overtake(track, race, dt, hold_s, stride=2):
     colors = [OURS] + [PASSED if j == passed else OTHERS for j in range(poses.shape[1] - 1)]
     fig, axes = plt.subplots(3, 4, figsize=(12, 9.5))
     for ax, t in zip(axes.flat, np.clip(step + stride * np.arange(-6, 6), 0, len(poses) - 1)):
-        cx, cy = poses[t, [0] if passed is None else [0, passed + 1], :2].mean(axis=0)
+        cars = [0] if passed is None else [0, passed + 1]        # ours and the passed car
+        cx, cy = poses[t, cars, :2].mean(axis=0)
         top_down(ax, track, poses[t], colors, (cx, cy), 60.0)
         h = track.point_at(float(race["distFromStart"][t]))[2]      # the direction of travel
         ax.arrow(cx - 22, cy + 22, 8 * np.cos(h), 8 * np.sin(h), head_width=2, color="k")

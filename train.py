@@ -47,7 +47,7 @@ class TrainConfig:
     fixed_start: bool = False       # True: on the line at rest, the reference's (deviation 3)
     start_kmh: float = 100.0        # False: at a random point, at up to this speed
     steer_cost: float = 0.2         # kappa of reward.py's -kappa Vx |steer| (deviation 6)
-    updates_per_step: int = 3       # DDPG updates per step: tau acts 3 times (deviation 4)
+    updates_per_step: int = 3       # tau acts 3 times: more learnt from few steps (deviation 4)
     control_dt: float = 0.2         # s per action, the reference's TORCS build
     eval_every: int = 2             # episodes between the drives that choose actor_best.pt
     select_starts: tuple = (1 / 6, 1 / 2, 5 / 6)  # their starts, in laps (deviation 11)
@@ -60,7 +60,7 @@ class TrainConfig:
     threads: int = 1                # torch threads; 0: torch's default
     device: str = "cpu"             # torch device
     opponents: tuple = PAPER_FIELD  # the race field: 1 to 39 of SKILL_NAMES (deviation 13)
-    # DDPGConfig fields set otherwise than §4.1 and the reference (deviation 5)
+    # Deviation 5: epsilon decays within runs of a few 10^4 steps; its author's brake noise on
     ddpg: dict = field(default_factory=lambda: {"epsilon_decay_steps": 10_000,
                                                 "stochastic_brake": True})
 
@@ -188,7 +188,7 @@ def run_episode(env, agent, seed, options=None, updates_per_step=0, max_steps=No
 def select_best(agent, env, cfg, run_dir, state):
     """A greedy lap in env from each of cfg.select_starts at rest; the best actor so far, by
     laps, then fewer collisions, then less time if all lapped, else more distance, is
-    actor_best.pt. Their evals.csv rows."""
+    actor_best.pt: chosen on drives the final evaluation never uses. Their evals.csv rows."""
     track = env.unwrapped.track
     starts = [f * track.length for f in cfg.select_starts]
     drives = [run_episode(env, agent, episode_seed(cfg.seed, SELECT_EPISODE), {"start_s": s})[0]
