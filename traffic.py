@@ -252,8 +252,9 @@ def main(argv=None):
     if resume:
         agent = make_agent(cfg, envs)
         train.checked(lambda p: agent.restore(p), resume / "checkpoint.pt", "--resume")
+        train.save(resume / "config.json", dataclasses.asdict(cfg))     # the budgets given
         return train.train(cfg, resume, agent, envs, traffic_start, True, "traffic.py")
-    agent = make_agent(cfg, envs, train.checked(Path, cfg.init_actor, "--init-actor"))
+    agent = train.checked(lambda p: make_agent(cfg, envs, p), Path(cfg.init_actor), "--init-actor")
     return train.train(cfg, train.new_run_dir(cfg, run_dir), agent, envs, traffic_start,
                        command="traffic.py")
 

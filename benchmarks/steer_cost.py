@@ -83,24 +83,25 @@ def main(argv=None):
     a = p.parse_args(argv)
     if missing := [str(r) for r in a.runs if not (r / "summary.json").is_file()]:
         p.error(f"--runs: not finished train.py runs (no summary.json): {', '.join(missing)}")
-    actors = [r / "actor_best.pt" for r in a.runs]
+    digests = {run: digest(run / "actor_best.pt") for run in a.runs}
     if a.torcs:
         a.out.mkdir(parents=True, exist_ok=True)
         torcs = real_torcs.Torcs(a.torcs, a.out)
-        todo = [x for x in actors if digest(x) not in torcs_results(a.out, a.repeats)]
-        if todo:
+        done = torcs_results(a.out, a.repeats)
+        if todo := [run / "actor_best.pt" for run in a.runs if digests[run] not in done]:
             real_torcs.evaluate_actors(todo, 2, torcs, a.out, a.repeats)
     measured = torcs_results(a.out, a.repeats)
-    SUMMARY.write_text(json.dumps({d: measured[d] for d in map(digest, actors) if d in measured},
+    SUMMARY.write_text(json.dumps({d: measured[d] for d in digests.values() if d in measured},
                                   indent=1))
     rows = []
-    for run, actor in sorted(zip(a.runs, actors), key=lambda x: sim_row(x[0])["kappa"]):
-        races = measured.get(digest(actor))
+    for run in a.runs:
+        races = measured.get(digests[run])
         rows.append({**sim_row(run), f"real TORCS alone, {a.repeats} races":
                      in_torcs(races) if races else "not measured"})
+    rows.sort(key=lambda row: row["kappa"])             # stable: seeds keep their order
     text = ("# The default reward: kappa 0 against 0.2\n\n`python benchmarks/steer_cost.py "
-            f"--runs {' '.join(str(r) for r in a.runs)}" + f" --torcs PREFIX --repeats {a.repeats}" * bool(a.torcs)
-            + "`\n\n" + markdown(rows))
+            f"--runs {' '.join(str(r) for r in a.runs)}"
+            + f" --torcs PREFIX --repeats {a.repeats}" * bool(a.torcs) + "`\n\n" + markdown(rows))
     REPORT.write_text(text)
     print(text)
 

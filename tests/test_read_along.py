@@ -119,4 +119,4 @@ def test_layers_use_the_core_through_public_names():
 
 
 def test_the_readme_stays_within_25000_characters():
-    assert len((ROOT / "README.md").read_text()) <= 25_000
+    assert len((ROOT / "README.md").read_bytes()) <= 25_000       # as bytes: the stricter
