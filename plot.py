@@ -171,14 +171,18 @@ def print_claims(c, where, hold_s):
                   f"in a corner, {n['after_corner']} within {AFTER_M:.0f} m after one, "
                   f"{n['elsewhere']} elsewhere")
 # -------- Figure 4: the overtake, top-down -------------------------------------------------------
+def car_corners(yaw):
+    """The corners, in turn, of a CAR_LENGTH x CAR_WIDTH car heading yaw, about its CG (m)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    body = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [CAR_LENGTH / 2, CAR_WIDTH / 2]
+    return body @ [[c, s], [-s, c]]
+
 def top_down(ax, track, poses, colors, centre, size_m):
     """A size_m square view round centre: the track's edges and each car a CAR_LENGTH x
     CAR_WIDTH rectangle at its pose (x, y, yaw of its CG)."""
     draw_track(ax, track)
-    body = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [CAR_LENGTH / 2, CAR_WIDTH / 2]
     for (x, y, yaw), color in zip(poses, colors):
-        c, s = np.cos(yaw), np.sin(yaw)
-        ax.add_patch(Polygon(body @ [[c, s], [-s, c]] + [x, y], fc=color, ec="k", lw=0.4, zorder=4))
+        ax.add_patch(Polygon(car_corners(yaw) + [x, y], fc=color, ec="k", lw=0.4, zorder=4))
     (cx, cy), half = centre, size_m / 2
     ax.set(xlim=(cx - half, cx + half), ylim=(cy - half, cy + half), xticks=[], yticks=[])
 

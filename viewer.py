@@ -26,7 +26,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 import plot
-from torcs_env import CAR_LENGTH, CAR_WIDTH, TorcsEnv, load_track
+from torcs_env import CAR_LENGTH, TorcsEnv, load_track
 
 
 class TopDownView(gym.Wrapper):
@@ -121,12 +121,8 @@ class TopDownView(gym.Wrapper):
             for end in self._px(ends):
                 draw.line(self._px([x, y]) + [end], fill=self.RAY, width=1)
         grow = max(1.0, self.MIN_CAR_PX / (CAR_LENGTH * self._scale))
-        along = np.array([1.0, -1.0, -1.0, 1.0]) * (0.5 * CAR_LENGTH)    # the corners, in turn
-        across = np.array([1.0, 1.0, -1.0, -1.0]) * (0.5 * CAR_WIDTH)
         for k in reversed(range(len(poses))):                # ours last: on top
-            c, s = np.cos(poses[k][2]), np.sin(poses[k][2])
-            corners = np.stack((c * along - s * across, s * along + c * across), axis=-1)
-            draw.polygon(self._px(corners * grow + np.asarray(poses[k][:2])),
+            draw.polygon(self._px(plot.car_corners(poses[k][2]) * grow + np.asarray(poses[k][:2])),
                          fill=self.CAR if k == 0 else self.OTHER_CAR)
         return np.asarray(img, dtype=np.uint8)
 
@@ -150,7 +146,8 @@ def main(argv=None):
     p.add_argument("--out", type=Path, metavar="FILE", help="default: race.gif beside plot.py's")
     a = p.parse_args(argv)
     if not (a.run_dir / "eval_race.npz").is_file():
-        p.error(f"{a.run_dir}: no eval_race.npz (a finished train.py run, or --eval in compete mode)")
+        p.error(f"{a.run_dir}: no eval_race.npz (a finished train.py run, or an --eval in "
+                "compete mode)")
     cfg = json.loads((a.run_dir / "config.json").read_text())
     out = a.out or plot.output_dir(a.run_dir) / "race.gif"
     out.parent.mkdir(parents=True, exist_ok=True)
